@@ -1,2 +1,57 @@
-def main() -> int:
-    return 0
+"""The ``catomnav`` command: one sub-command per job, one-line errors, exit codes that mean something."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from . import __version__
+from .commands import COMMANDS
+from .console import EXIT_USAGE, ArgumentParser, UsageError, error_line
+from .sim.config_xml import ConfigError
+from .sim.motion_rules import UnknownRuleError
+from .sim.scenarios import UnknownScenarioError
+from .sim.world import WorldError
+
+#: Errors that mean the user's input is wrong (not a bug): one line on stderr, exit code 2.
+INPUT_ERRORS = (UsageError, ConfigError, WorldError, UnknownRuleError, UnknownScenarioError)
+
+EPILOG = """exit codes:
+  0  success
+  1  the run finished but did not succeed (goal not reached, target shape not built)
+  2  bad input (malformed config, unknown name, cell off the lattice, ...): nothing was run or written
+  3  the run could not complete (a process died, a deadlock, a time-out)
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = ArgumentParser(
+        prog="catomnav",
+        description="Simulate 3D Catoms exactly as VisibleSim moves them, navigate them with a learned local policy"
+        " or with A*, and count every message their firmware sends.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"catomnav {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module in COMMANDS:
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except INPUT_ERRORS as error:
+        error_line(args.command, str(error))
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"catomnav {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,87 @@
+"""Messages between Catoms and the world authority, their codec, counters and transports.
+
+A leaf layer: it imports nothing else from catomnav. ``zenoh_transport`` is not imported here, so
+that in-memory users (training) do not load Zenoh; import it from ``catomnav.messaging.zenoh_transport``.
+"""
+
+from .codec import MAX_MESSAGE_BYTES, decode, encode, safe_decode
+from .counters import CounterSnapshot, MessageCounter
+from .memory import MemoryEndpoint, MemoryTransport
+from .messages import (
+    KINDS,
+    MAX_RECORDS,
+    PROTOCOL_VERSION,
+    WORLD_ID,
+    Coordinate,
+    CoordinateBack,
+    DenyReason,
+    FreeToRotate,
+    GatherReply,
+    GatherRequest,
+    Hello,
+    Level,
+    LightGrant,
+    LightRequest,
+    Message,
+    MotionDeny,
+    MotionDone,
+    MotionGrant,
+    MotionRequest,
+    NeighbourChanged,
+    NeighbourQuery,
+    NeighbourReply,
+    Role,
+    RunCommand,
+    RunControl,
+    Traffic,
+    register,
+)
+from .transport import Endpoint, Envelope, Handler, Transport
+from .wire import Cell, DropReason, MessageError, Record, check_run_id
+
+__all__ = [
+    "KINDS",
+    "MAX_MESSAGE_BYTES",
+    "MAX_RECORDS",
+    "PROTOCOL_VERSION",
+    "WORLD_ID",
+    "Cell",
+    "Coordinate",
+    "CoordinateBack",
+    "CounterSnapshot",
+    "DenyReason",
+    "DropReason",
+    "Endpoint",
+    "Envelope",
+    "FreeToRotate",
+    "GatherReply",
+    "GatherRequest",
+    "Handler",
+    "Hello",
+    "Level",
+    "LightGrant",
+    "LightRequest",
+    "MemoryEndpoint",
+    "MemoryTransport",
+    "Message",
+    "MessageCounter",
+    "MessageError",
+    "MotionDeny",
+    "MotionDone",
+    "MotionGrant",
+    "MotionRequest",
+    "NeighbourChanged",
+    "NeighbourQuery",
+    "NeighbourReply",
+    "Record",
+    "Role",
+    "RunCommand",
+    "RunControl",
+    "Traffic",
+    "Transport",
+    "check_run_id",
+    "decode",
+    "encode",
+    "register",
+    "safe_decode",
+]

@@ -9,8 +9,8 @@ is indexed by that parity (``z & 1``, which is also right for negative ``z``).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 Cell = tuple[int, int, int]
 

@@ -48,7 +48,8 @@ class MotionGraph:
         states = world.states.copy()
         if rules.variant.start_rule is None:
             states.set(self.start, EMPTY)
-        self._cell_of = {m.id: m.cell for m in world if m.id != mover}
+        self.static_cells: dict[int, Cell] = {m.id: m.cell for m in world if m.id != mover}
+        self.module_at: dict[Cell, int] = {c: i for i, c in self.static_cells.items()}
         self.nodes: list[Cell] = [self.start]
         self.index: dict[Cell, int] = {self.start: 0}
         self.motions: list[Motion] = []
@@ -86,7 +87,7 @@ class MotionGraph:
         return sum(len(s) for s in self.mask().successors)
 
     def resolve(self, faults: Iterable[Fault] | None) -> ResolvedFaults:
-        return resolve(self.world_faults if faults is None else faults, self._cell_of)
+        return resolve(self.world_faults if faults is None else faults, self.static_cells)
 
     def mask(self, faults: Iterable[Fault] | None = None) -> EdgeMask:
         """Edges intact under ``faults`` (default: the faults of the world the graph came from)."""

@@ -199,6 +199,11 @@ class MotionRules:
             self.target_offsets.append(tuple(targets))
         self._cache: list[dict[bytes, tuple[int, ...]]] = [{}, {}]
 
+    def clear_cache(self) -> None:
+        """Forget every evaluated neighbourhood (for cold-start measurements)."""
+        for table in self._cache:
+            table.clear()
+
     def offsets(self, parity: int) -> tuple[Cell, ...]:
         return self._offsets[parity]
 
@@ -232,11 +237,15 @@ def _rel(cell: Cell, origin: Cell) -> Cell:
     return (cell[0] - origin[0], cell[1] - origin[1], cell[2] - origin[2])
 
 
-@cache
 def motion_rules(name: str = DEFAULT_RULE) -> MotionRules:
     """The shared, precomputed rule of that name (its cache is shared by every world)."""
     try:
-        variant = VARIANTS[name]
+        return _shared_rules[name]
     except KeyError:
-        raise UnknownRuleError(f"unknown motion rule {name!r}; known rules: {', '.join(RULE_NAMES)}") from None
-    return MotionRules(variant)
+        if name not in VARIANTS:
+            raise UnknownRuleError(f"unknown motion rule {name!r}; known rules: {', '.join(RULE_NAMES)}") from None
+        rules = _shared_rules[name] = MotionRules(VARIANTS[name])
+        return rules
+
+
+_shared_rules: dict[str, MotionRules] = {}

@@ -83,9 +83,7 @@ class StateArray:
         offsets = self._offsets.get(rules.variant.name)
         if offsets is None:
             a, b, _ = self._strides
-            offsets = tuple(
-                np.array([dx * a + dy * b + dz for dx, dy, dz in rules.offsets(p)], dtype=np.intp) for p in (0, 1)
-            )
+            offsets = tuple(np.array([dx * a + dy * b + dz for dx, dy, dz in rules.offsets(p)], dtype=np.intp) for p in (0, 1))
             self._offsets[rules.variant.name] = offsets
         return self.flat[offsets[cell[2] & 1] + self.index(cell)].tobytes()
 
@@ -253,9 +251,7 @@ class World:
         if motion.target in self._at or not self.grid.contains(motion.target):
             raise InvalidMotionError("the motion's target cell {},{},{} is not free".format(*motion.target))
         link = motion_rules().links[motion.link]
-        module.orientation = final_orientation_table()[
-            (module.orientation, link.mover_dir_to_pivot, link.pivot_to, link.face)
-        ]
+        module.orientation = final_orientation_table()[(module.orientation, link.mover_dir_to_pivot, link.pivot_to, link.face)]
         del self._at[module.cell]
         self.states.set(module.cell, EMPTY)
         module.cell = motion.target

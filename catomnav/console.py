@@ -1,0 +1,99 @@
+"""What every command shares: parsing cells, errors that exit 2, JSON, tables, atomic writes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any, NoReturn
+
+from rich.console import Console
+from rich.table import Table
+
+EXIT_OK = 0
+EXIT_FAILED = 1  # the run finished, but did not succeed (goal not reached, target shape not built)
+EXIT_USAGE = 2  # bad input: nothing was run or written
+EXIT_RUNTIME = 3  # the run could not complete (a process died, a deadlock, a time-out)
+
+stdout = Console(highlight=False, soft_wrap=True)
+stderr = Console(stderr=True, highlight=False)
+
+
+class UsageError(Exception):
+    """Bad input from the user: reported on one line, exit code 2, nothing written."""
+
+
+def error_line(command: str, message: str) -> None:
+    """One unwrapped line on stderr, whatever the terminal width."""
+    print(f"catomnav {command}: error: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with one-line errors (and a pointer to --help) instead of the usage block."""
+
+    def error(self, message: str) -> NoReturn:
+        error_line(self.prog.removeprefix("catomnav ").strip() or "catomnav", f"{message} (see {self.prog} --help)")
+        sys.exit(EXIT_USAGE)
+
+
+def cell_argument(text: str) -> tuple[int, int, int]:
+    """``parse_cell`` for argparse ``type=``: a bad cell becomes argparse's own one-line usage error."""
+    try:
+        return parse_cell(text)
+    except UsageError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def parse_cell(text: str) -> tuple[int, int, int]:
+    parts = text.replace("(", "").replace(")", "").split(",")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        x, y, z = (int(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"{text!r} is not a cell: expected three integers x,y,z") from None
+    return (x, y, z)
+
+
+def cell_key(cell: Sequence[int]) -> str:
+    return "{},{},{}".format(*cell)
+
+
+def print_json(data: Any) -> None:
+    sys.stdout.write(json.dumps(data, indent=None, separators=(", ", ": ")) + "\n")
+    sys.stdout.flush()
+
+
+def table(title: str | None, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Table:
+    out = Table(title=title, title_justify="left")
+    for i, c in enumerate(columns):
+        out.add_column(c, justify="left" if i == 0 else "right")
+    for row in rows:
+        out.add_row(*("-" if v is None else str(v) for v in row))
+    return out
+
+
+@contextmanager
+def atomic_output(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[Any]]:
+    """Write ``path`` through a temporary file in its directory; on any error nothing is left."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode) as handle:
+            yield handle
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json(path: str | os.PathLike[str], data: Any) -> None:
+    with atomic_output(path) as handle:
+        json.dump(data, handle, indent=1)
+        handle.write("\n")

@@ -1,0 +1,310 @@
+"""Typed, versioned messages between Catoms and the world authority.
+
+A message is a frozen dataclass: the envelope (``run``, ``sender``, ``receiver``) is keyword-only and
+common to all kinds, the payload fields are positional. Each kind has a stable small integer id on
+the wire and says whether it is module-to-module traffic (what a real Catom would send through its
+connectors) or world traffic (physics and run control), because the research claim counts the first
+apart from the second. Adding a kind is one class with ``@register``: its ``Annotated`` field types
+carry the wire descriptors that the codec uses.
+
+Id 0 is the world authority; modules have ids >= 1. Bump ``PROTOCOL_VERSION`` whenever a field list
+or a kind id changes, so that mixed builds drop each other's messages instead of misreading them.
+"""
+
+import typing
+from dataclasses import dataclass, fields
+from enum import IntEnum, StrEnum
+from typing import Annotated, ClassVar, TypeVar
+
+from . import wire
+from .wire import Cell, Record
+
+PROTOCOL_VERSION = 1
+WORLD_ID = 0  # the world authority; module ids are >= 1
+MAX_KIND = 127  # kind ids stay a one-byte msgpack fixint
+MAX_RECORDS = 16384  # longest GatherReply: a gathered region of a large ensemble
+
+
+class Traffic(StrEnum):
+    """Which counter a kind belongs to."""
+
+    MODULE = "module_to_module"
+    WORLD = "world"
+
+
+class DenyReason(IntEnum):
+    """Why the world authority refused a motion."""
+
+    OTHER = 0
+    RULES = 1  # the motion rules do not allow this motion from here
+    TARGET_OCCUPIED = 2
+    BAD_PIVOT = 3  # the pivot is not a neighbour that can carry the motion
+    FAULT = 4  # a faulty cell or broken connector is in the way
+    BUSY = 5  # a motion nearby is still in progress
+    NOT_RUNNING = 6  # the run is not started or already stopped
+    STEP_LIMIT = 7  # the mover used up its step budget
+
+
+class Role(IntEnum):
+    """What kind of node announces itself with ``Hello``."""
+
+    WORLD = 0
+    MODULE = 1
+    LAUNCHER = 2
+
+
+class RunCommand(IntEnum):
+    """Run-control commands."""
+
+    START = 1
+    STOP = 2
+    SHUTDOWN = 3
+
+
+class Level(IntEnum):
+    """Traffic-light level: between meta-modules, or between Catoms inside one."""
+
+    MM = 0
+    CATOM = 1
+
+
+Seq = Annotated[int, wire.U32]
+Count = Annotated[int, wire.U32]
+Ttl = Annotated[int, wire.U16]
+NodeId = Annotated[int, wire.NODE_ID]
+Mask = Annotated[int, wire.MASK]
+Orientation = Annotated[int, wire.IntRange(0, 23)]
+CellField = Annotated[Cell, wire.CELL]
+MaybeCellField = Annotated[Cell | None, wire.Nullable(wire.CELL)]
+RecordsField = Annotated[tuple[Record, ...], wire.ListOf(wire.Struct(wire.CELL, wire.MASK, wire.MASK), MAX_RECORDS)]
+
+ENVELOPE = ("run", "sender", "receiver")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Message:
+    """Common envelope. ``KIND``/``TRAFFIC`` are set by each kind; ``FIELDS``/``WIRE`` by ``register``."""
+
+    KIND: ClassVar[int]
+    TRAFFIC: ClassVar[Traffic]
+    FIELDS: ClassVar[tuple[str, ...]]
+    WIRE: ClassVar[tuple[wire.Wire, ...]]
+
+    run: str
+    sender: int
+    receiver: int
+
+
+KINDS: dict[int, type[Message]] = {}
+_Kind = TypeVar("_Kind", bound=type[Message])
+
+
+def register(cls: _Kind) -> _Kind:
+    """Add a kind to the registry, reading each payload field's wire descriptor from its annotation."""
+    kind = cls.__dict__.get("KIND")
+    if type(kind) is not int or not 1 <= kind <= MAX_KIND:
+        raise TypeError(f"{cls.__name__}.KIND must be an int in 1..{MAX_KIND}")
+    if kind in KINDS:
+        raise TypeError(f"kind {kind} is taken by {KINDS[kind].__name__}")
+    if not isinstance(cls.__dict__.get("TRAFFIC"), Traffic):
+        raise TypeError(f"{cls.__name__}.TRAFFIC must be a Traffic")
+    hints = typing.get_type_hints(cls, include_extras=True)
+    names: list[str] = []
+    wires: list[wire.Wire] = []
+    for f in fields(cls):
+        if f.name in ENVELOPE:
+            continue
+        meta = [m for m in getattr(hints[f.name], "__metadata__", ()) if isinstance(m, wire.Wire)]
+        if len(meta) != 1:
+            raise TypeError(f"{cls.__name__}.{f.name} needs an Annotated type with one wire descriptor")
+        names.append(f.name)
+        wires.append(meta[0])
+    cls.FIELDS = tuple(names)
+    cls.WIRE = tuple(wires)
+    KINDS[kind] = cls
+    return cls
+
+
+# --- world traffic: physics and run control -------------------------------------------------------
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class Hello(Message):
+    """Ready announcement (subscriptions are up); presence afterwards is tracked by liveliness tokens."""
+
+    KIND = 1
+    TRAFFIC = Traffic.WORLD
+    role: Annotated[Role, wire.EnumCode(Role)]
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class RunControl(Message):
+    """Start / stop / shut down. ``goal`` and ``max_steps`` (0 = no limit) only mean something for START,
+    where they turn the receiver into a mobile Catom heading for ``goal``."""
+
+    KIND = 2
+    TRAFFIC = Traffic.WORLD
+    command: Annotated[RunCommand, wire.EnumCode(RunCommand)]
+    goal: MaybeCellField = None
+    max_steps: Count = 0
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class MotionRequest(Message):
+    """A module asks the world to rotate it into ``target`` around the module in ``pivot``."""
+
+    KIND = 3
+    TRAFFIC = Traffic.WORLD
+    seq: Seq
+    target: CellField
+    pivot: CellField
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class MotionGrant(Message):
+    """The world accepts request ``seq``; the motion is under way."""
+
+    KIND = 4
+    TRAFFIC = Traffic.WORLD
+    seq: Seq
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class MotionDeny(Message):
+    """The world refuses request ``seq``."""
+
+    KIND = 5
+    TRAFFIC = Traffic.WORLD
+    seq: Seq
+    reason: Annotated[DenyReason, wire.EnumCode(DenyReason)]
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class MotionDone(Message):
+    """Motion ``seq`` finished: the mover is now in ``cell`` with ``orientation`` (code 0..23)."""
+
+    KIND = 6
+    TRAFFIC = Traffic.WORLD
+    seq: Seq
+    cell: CellField
+    orientation: Orientation
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class NeighbourChanged(Message):
+    """A motion changed the receiver's contacts: which of its 12 connectors now touch a module."""
+
+    KIND = 7
+    TRAFFIC = Traffic.WORLD
+    cell: CellField
+    occupied_mask: Mask
+
+
+# --- module-to-module traffic: what goes through a Catom's connectors ------------------------------
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class NeighbourQuery(Message):
+    """Ask a neighbour to describe itself."""
+
+    KIND = 16
+    TRAFFIC = Traffic.MODULE
+    seq: Seq
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class NeighbourReply(Message):
+    """The replying Catom's own cell, its connectors that touch a module and its broken connectors."""
+
+    KIND = 17
+    TRAFFIC = Traffic.MODULE
+    seq: Seq
+    cell: CellField
+    occupied_mask: Mask
+    broken_mask: Mask
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class GatherRequest(Message):
+    """Gather-graph baseline: flood a request for local records, relayed hop by hop while ``ttl`` > 0."""
+
+    KIND = 18
+    TRAFFIC = Traffic.MODULE
+    origin: NodeId
+    request_id: Seq
+    ttl: Ttl
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class GatherReply(Message):
+    """Records ``(cell, occupied_mask, broken_mask)`` relayed back towards ``origin``."""
+
+    KIND = 19
+    TRAFFIC = Traffic.MODULE
+    origin: NodeId
+    request_id: Seq
+    records: RecordsField
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class LightRequest(Message):
+    """Traffic light: ask for the right to move ``unit`` (an MM or a Catom, per ``level``) towards ``target``."""
+
+    KIND = 20
+    TRAFFIC = Traffic.MODULE
+    level: Annotated[Level, wire.EnumCode(Level)]
+    unit: NodeId
+    target: CellField
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class LightGrant(Message):
+    """Traffic light: ``unit`` may go."""
+
+    KIND = 21
+    TRAFFIC = Traffic.MODULE
+    level: Annotated[Level, wire.EnumCode(Level)]
+    unit: NodeId
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class FreeToRotate(Message):
+    """Traffic light: the receiver may start its rotation."""
+
+    KIND = 22
+    TRAFFIC = Traffic.MODULE
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class Coordinate(Message):
+    """Reconfiguration step ``step``: the receiver is to fill ``cell``."""
+
+    KIND = 23
+    TRAFFIC = Traffic.MODULE
+    step: Seq
+    cell: CellField
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class CoordinateBack(Message):
+    """Reconfiguration step ``step`` is done."""
+
+    KIND = 24
+    TRAFFIC = Traffic.MODULE
+    step: Seq

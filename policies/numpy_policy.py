@@ -1,0 +1,149 @@
+"""The exported actor network, run with numpy alone: the form a policy takes inside Catom firmware.
+
+The file is a ``.npz`` archive (no pickled objects): the weight matrices and biases of each layer
+(``w0, b0, w1, b1, ...``; int8 or float16 weights when quantised, with per-row scales for int8)
+and a JSON ``meta`` string naming the format version, the observation layout it was trained on,
+the activation and the action count. Loading converts everything to float32, because numpy's
+float16 arithmetic is several times slower than float32.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..sim.observation import LAYOUTS, LayoutMismatchError, ObservationLayout
+
+FORMAT = "catomnav-policy"
+FORMAT_VERSION = 1
+WEIGHT_DTYPES = ("float32", "float16", "int8")
+DEFAULT_POLICY = "default"
+
+
+class PolicyFileError(ValueError):
+    """A policy file that is missing, not a catomnav policy, or of an unknown version."""
+
+
+@dataclass
+class NumpyPolicy:
+    """A tanh MLP actor: ``logits = W_n tanh(... tanh(W_0 x + b_0) ...) + b_n``, argmax over valid actions."""
+
+    weights: list[np.ndarray]
+    biases: list[np.ndarray]
+    layout: ObservationLayout
+    meta: dict[str, Any]
+
+    @property
+    def n_parameters(self) -> int:
+        return sum(w.size + b.size for w, b in zip(self.weights, self.biases, strict=True))
+
+    def flatten(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Concatenate the observation keys in the layout's (sorted) order, as SB3 does."""
+        return np.concatenate([np.asarray(obs[key], dtype=np.float32).reshape(-1) for key, _ in self.layout.keys])
+
+    def logits(self, x: np.ndarray) -> np.ndarray:
+        """Forward pass on one flat observation or a batch of them (rows)."""
+        h = x
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = h @ w.T + b
+            if k < last:
+                h = np.tanh(h)
+        return h
+
+    def act(self, obs: dict[str, np.ndarray], mask: np.ndarray) -> int:
+        """The most probable valid action (deterministic, as in evaluation)."""
+        if not np.any(mask):
+            raise ValueError("no valid action: the mask is all false")
+        logits = self.logits(self.flatten(obs))
+        return int(np.argmax(np.where(mask, logits, -np.inf)))
+
+    def act_batch(self, flat_obs: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        return np.argmax(np.where(masks, self.logits(flat_obs), -np.inf), axis=1)
+
+    def check_layout(self, layout: ObservationLayout) -> None:
+        layout.check(self.layout.describe())
+
+    # --- files ------------------------------------------------------------------------------
+    def to_bytes(self, weight_dtype: str = "float32") -> bytes:
+        if weight_dtype not in WEIGHT_DTYPES:
+            raise ValueError(f"weight dtype must be one of {', '.join(WEIGHT_DTYPES)}")
+        arrays: dict[str, np.ndarray] = {}
+        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if weight_dtype == "int8":
+                scale = np.maximum(np.abs(w).max(axis=1), 1e-12) / 127.0
+                arrays[f"w{k}"] = np.round(w / scale[:, None]).astype(np.int8)
+                arrays[f"w{k}_scale"] = scale.astype(np.float32)
+            else:
+                arrays[f"w{k}"] = w.astype(weight_dtype)
+            arrays[f"b{k}"] = b.astype(np.float32)
+        meta = {**self.meta, "format": FORMAT, "version": FORMAT_VERSION, "layout": self.layout.describe()}
+        meta["weight_dtype"] = weight_dtype
+        arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, **arrays)
+        return buffer.getvalue()
+
+    def save(self, path: str | os.PathLike[str], weight_dtype: str = "float32") -> int:
+        """Write atomically; returns the file size in bytes."""
+        data = self.to_bytes(weight_dtype)
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(f".{target.name}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, target)
+        return len(data)
+
+    @classmethod
+    def from_bytes(cls, data: bytes, source: str = "policy") -> NumpyPolicy:
+        try:
+            archive = np.load(io.BytesIO(data), allow_pickle=False)
+            meta = json.loads(str(archive["meta"]))
+        except (ValueError, KeyError, OSError, json.JSONDecodeError) as error:
+            raise PolicyFileError(f"{source} is not a catomnav policy file ({error})") from None
+        if meta.get("format") != FORMAT:
+            raise PolicyFileError(f"{source} is not a catomnav policy file")
+        if meta.get("version") != FORMAT_VERSION:
+            raise PolicyFileError(
+                f"{source} has policy format version {meta.get('version')}; this catomnav reads {FORMAT_VERSION}"
+            )
+        layout_meta = meta["layout"]
+        if layout_meta.get("name") not in LAYOUTS:
+            raise LayoutMismatchError(f"{source} was trained on an unknown observation layout {layout_meta.get('name')!r}")
+        layout = LAYOUTS[layout_meta["name"]]
+        layout.check(layout_meta)
+        weights, biases = [], []
+        k = 0
+        while f"w{k}" in archive:
+            w = archive[f"w{k}"].astype(np.float32)
+            if f"w{k}_scale" in archive:
+                w = w * archive[f"w{k}_scale"][:, None]
+            weights.append(w)
+            biases.append(archive[f"b{k}"].astype(np.float32))
+            k += 1
+        if not weights or weights[0].shape[1] != layout.input_size or weights[-1].shape[0] != layout.n_actions:
+            raise PolicyFileError(f"{source}: network shapes do not match observation layout {layout.name}")
+        return cls(weights, biases, layout, meta)
+
+
+def default_policy_bytes() -> bytes:
+    return resources.files(__package__).joinpath("data/default.npz").read_bytes()
+
+
+def load_policy(path: str | os.PathLike[str]) -> NumpyPolicy:
+    """Load ``default`` (shipped in the package), a policy file, or a training run directory."""
+    if str(path) == DEFAULT_POLICY:
+        return NumpyPolicy.from_bytes(default_policy_bytes(), "the default policy")
+    p = Path(path)
+    if p.is_dir():
+        p = p / "policy.npz"
+    if not p.is_file():
+        raise PolicyFileError(f"no policy at {path} (give a policy.npz file, a training run directory, or 'default')")
+    return NumpyPolicy.from_bytes(p.read_bytes(), str(path))

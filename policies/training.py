@@ -1,0 +1,269 @@
+"""Training the navigation policy with MaskablePPO (sb3-contrib), the paper's recipe made to converge.
+
+The recipe: MaskablePPO, ``MultiInputPolicy``, separate 64x64 tanh actor and critic, on the
+A*-distance shaped reward. What moves it past the plateau of SB3's defaults (+4 % over the
+shortest paths) is the discount: with the distance drop in every reward, a step toward the goal
+is already worth more than any other step, so a short horizon (gamma 0.9) makes the credit
+assignment local and the greedy policy optimal; plus an entropy bonus that decays to zero, and
+several environments stepped together. Everything else stays at the paper's values.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from sb3_contrib import MaskablePPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from ..sim.fault_model import FaultModel
+from ..sim.navigation_env import NavigationEnv, RewardConfig
+from .evaluation import EvaluationReport, PolicyAgent, evaluate
+from .export import export_actor
+from .numpy_policy import NumpyPolicy
+
+
+@dataclass
+class TrainConfig:
+    """Every knob of a training run (saved next to the model as config.json)."""
+
+    scenario: str = "paper-3mm"
+    steps: int = 300_000  # environment steps in total
+    seed: int = 0
+    n_envs: int = 8  # environments stepped together (DummyVecEnv)
+    n_steps: int = 256  # rollout length per environment
+    batch_size: int = 256
+    n_epochs: int = 10
+    learning_rate: float = 3e-4
+    gamma: float = 0.9
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef_start: float = 0.01  # entropy bonus, decayed linearly ...
+    ent_coef_end: float = 0.0  # ... to this value at the end of training
+    vf_coef: float = 0.5
+    net_arch: tuple[int, ...] = (64, 64)
+    layout: str = "local-v1"
+    start: str = "fixed"  # "fixed" (paper) or "goals" (random starts among the goals)
+    max_steps: int = 50
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    eval_every: int = 10_000  # environment steps between greedy evaluations on every goal
+    tensorboard: bool = False
+    # fault-tolerant fine-tuning (issue "fault tolerance"): faults drawn per episode
+    fault_count: int | tuple[int, int] = 0
+    fault_kind: str = "connector"
+    fault_protocol: str = "on-path"
+    fault_free_share: float = 0.2  # share of training environments that stay fault-free
+    mid_episode: float = 0.0
+
+    def fault_model(self) -> FaultModel | None:
+        if self.fault_count == 0 or self.fault_count == (0, 0):
+            return None
+        return FaultModel(self.fault_count, self.fault_kind, self.fault_protocol, self.mid_episode)
+
+
+class TimedEnv(gym.Wrapper):
+    """Accumulates the wall time spent inside the environment, to report its share of training."""
+
+    def __init__(self, env: gym.Env, clock: list[float]) -> None:
+        super().__init__(env)
+        self.clock = clock
+
+    def step(self, action):
+        t = time.perf_counter()
+        out = self.env.step(action)
+        self.clock[0] += time.perf_counter() - t
+        return out
+
+    def reset(self, **kwargs):
+        t = time.perf_counter()
+        out = self.env.reset(**kwargs)
+        self.clock[0] += time.perf_counter() - t
+        return out
+
+    def action_masks(self) -> np.ndarray:
+        t = time.perf_counter()
+        mask = self.env.unwrapped.action_masks()
+        self.clock[0] += time.perf_counter() - t
+        return mask
+
+
+def make_env(config: TrainConfig, fault_model: FaultModel | None = None) -> NavigationEnv:
+    return NavigationEnv(
+        config.scenario,
+        start=config.start,
+        max_steps=config.max_steps,
+        reward=config.reward,
+        layout=config.layout,
+        fault_model=fault_model,
+    )
+
+
+def make_vec_env(config: TrainConfig, clock: list[float]) -> DummyVecEnv:
+    faults = config.fault_model()
+    n_clean = round(config.n_envs * config.fault_free_share) if faults else config.n_envs
+    factories: list[Callable[[], gym.Env]] = []
+    for k in range(config.n_envs):
+        model = None if k < n_clean else faults
+        factories.append(lambda model=model: TimedEnv(Monitor(make_env(config, model)), clock))
+    vec = DummyVecEnv(factories)
+    vec.seed(config.seed)
+    return vec
+
+
+class EntropySchedule(BaseCallback):
+    """Linear decay of the entropy coefficient over the run (SB3 takes only a constant)."""
+
+    def __init__(self, start: float, end: float, total: int) -> None:
+        super().__init__()
+        self.start, self.end, self.total = start, end, total
+
+    def _on_rollout_start(self) -> None:
+        frac = min(1.0, self.num_timesteps / max(1, self.total))
+        self.model.ent_coef = self.start + (self.end - self.start) * frac
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class GreedyEvaluation(BaseCallback):
+    """Every ``every`` steps: export the actor to numpy and evaluate it greedily on every goal."""
+
+    def __init__(self, config: TrainConfig, every: int, curve: list[dict[str, Any]], log: Callable[[str], None]) -> None:
+        super().__init__()
+        self.config = config
+        self.every = every
+        self.curve = curve
+        self.log = log
+        self.env = make_env(config)
+        self._next = every
+        self.last: EvaluationReport | None = None
+
+    def evaluate_now(self) -> EvaluationReport:
+        policy = export_actor(self.model.policy, self.env.observer.layout)
+        report = evaluate(PolicyAgent(policy), self.env, seed=self.config.seed)
+        point = {
+            "steps": int(self.num_timesteps),
+            "success_rate": report.success_rate,
+            "mean_length": report.mean_length,
+            "astar_mean_length": report.astar_mean_length,
+            "optimal_goals": report.optimal_goals,
+            "goals": len(report.per_goal),
+        }
+        self.curve.append(point)
+        self.last = report
+        self.log(
+            f"{point['steps']:>8} steps: success {report.success_rate:.0%}, mean length "
+            f"{report.mean_length if report.mean_length is None else round(report.mean_length, 3)} "
+            f"(A* {report.astar_mean_length:.3f}), {report.optimal_goals}/{len(report.per_goal)} goals optimal"
+        )
+        return report
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next += self.every
+            self.evaluate_now()
+        return True
+
+
+@dataclass
+class TrainResult:
+    model: MaskablePPO
+    policy: NumpyPolicy
+    final: EvaluationReport
+    curve: list[dict[str, Any]]
+    wall_s: float
+    env_s: float
+    policy_bytes: int
+
+
+def build_model(config: TrainConfig, env: DummyVecEnv, out_dir: Path | None) -> MaskablePPO:
+    return MaskablePPO(
+        "MultiInputPolicy",
+        env,
+        learning_rate=config.learning_rate,
+        n_steps=config.n_steps,
+        batch_size=config.batch_size,
+        n_epochs=config.n_epochs,
+        gamma=config.gamma,
+        gae_lambda=config.gae_lambda,
+        clip_range=config.clip_range,
+        ent_coef=config.ent_coef_start,
+        vf_coef=config.vf_coef,
+        policy_kwargs={"net_arch": {"pi": list(config.net_arch), "vf": list(config.net_arch)}, "activation_fn": th.nn.Tanh},
+        tensorboard_log=str(out_dir / "tensorboard") if out_dir is not None and config.tensorboard else None,
+        seed=config.seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
+def learn(
+    config: TrainConfig,
+    out_dir: str | Path | None,
+    model: MaskablePPO | None = None,
+    progress_bar: bool = True,
+    log: Callable[[str], None] = print,
+    extra_callbacks: list[BaseCallback] | None = None,
+) -> TrainResult:
+    """Train (or continue ``model``) for ``config.steps`` steps; write the run to ``out_dir`` if given."""
+    th.set_num_threads(1)
+    out = Path(out_dir) if out_dir is not None else None
+    clock = [0.0]
+    env = make_vec_env(config, clock)
+    if model is None:
+        model = build_model(config, env, out)
+    else:
+        model.set_env(env)
+    curve: list[dict[str, Any]] = []
+    evaluation = GreedyEvaluation(config, config.eval_every, curve, log)
+    callbacks = CallbackList(
+        [EntropySchedule(config.ent_coef_start, config.ent_coef_end, config.steps), evaluation, *(extra_callbacks or [])]
+    )
+    start = time.perf_counter()
+    model.learn(config.steps, callback=callbacks, progress_bar=progress_bar, reset_num_timesteps=True)
+    wall = time.perf_counter() - start
+    evaluation.num_timesteps = model.num_timesteps
+    if evaluation.last is None or curve[-1]["steps"] != model.num_timesteps:
+        evaluation.evaluate_now()
+    final = evaluation.last
+    assert final is not None
+    policy = export_actor(
+        model.policy,
+        evaluation.env.observer.layout,
+        {"trained": {"scenario": config.scenario, "steps": int(model.num_timesteps), "seed": config.seed}},
+    )
+    size = 0
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        model.save(out / "model.zip")
+        size = policy.save(out / "policy.npz")
+        summary = {
+            "config": _jsonable(asdict(config)),
+            "final": final.to_json(),
+            "wall_s": wall,
+            "env_s": clock[0],
+            "env_share": clock[0] / wall if wall else None,
+            "policy_bytes": size,
+            "curve": curve,
+        }
+        _write_json(out / "training.json", summary)
+    return TrainResult(model, policy, final, curve, wall, clock[0], size)
+
+
+def _jsonable(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=list))
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    tmp.replace(path)

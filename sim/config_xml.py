@@ -1,0 +1,733 @@
+"""Read and write VisibleSim ``config.xml`` files for 3D Catoms worlds.
+
+The rules follow VisibleSim master's own reader (``simulatorCore/src/base/simulator.cpp``:
+``parseWorld``, ``initializeIDPool``, ``countNumberOfModules``, ``generateRandomIDs``,
+``parseBlockList``; ``simulatorCore/src/grid/target.cpp``: ``Target::loadNextTarget``,
+``TargetGrid``), so that a file means the same world here as in the simulator:
+
+* The root is ``<vs>`` (with ``<visuals>`` and ``<world>`` children) or, in the legacy format,
+  ``<world>`` itself. ``world/@gridSize`` is required: VisibleSim's fallback is 0,0,0, which its
+  lattice rejects, so a file without it cannot load there either.
+* Modules are created in VisibleSim's reading order, not document order: every ``<block>``
+  child of ``<blockList>`` first, then every ``<blocksLine>``, then every ``<blockBox>``.
+  ``ids="ORDERED"`` numbers them 1, 2, 3... in that order.
+* ``<blocksLine values="0110" line="y" plane="z"/>``: one module at x = i for each character i of
+  ``values`` that is ``1`` (any other character is an empty cell). ``line`` defaults to 0 on each
+  element, but ``plane`` keeps the value of the previous ``blocksLine`` when it is absent.
+* ``<blockBox boxOrigin="o" boxSize="s"/>``: origin o = max(0, boxOrigin) per axis (default 0),
+  exclusive end e = min(gridSize - 1, o + s) per axis (default gridSize - 1), cells o <= c < e
+  with x varying fastest, then y, then z. So a box never fills the last cell of the grid along
+  any axis: VisibleSim clips against gridSize - 1 and then stops before the end.
+* ``blocksLine`` and ``blockBox`` are forbidden with ``ids="MANUAL"``; their attributes other than
+  the ones they interpret are handed to every module they create, as VisibleSim does.
+* ``ids="RANDOM"``: the ids 1, 1 + step, 1 + 2 step... are shuffled by ``std::shuffle`` with a
+  ``std::mt19937`` seeded by ``idseed`` (or the simulation seed). :func:`random_ids` reproduces
+  libstdc++'s shuffle and bounded draw (tested against GCC 12; GCC 11 has the same code), so the
+  ids match a Linux build of VisibleSim. Older libstdc++ and libc++ (clang, macOS) builds draw
+  differently: there the ids are the same set in another order.
+
+Deliberate differences, all places where VisibleSim loads something other than what the file says
+or has undefined behaviour: a ``block`` without ``position`` (VisibleSim reuses the previous
+block's cell), an orientation outside 0..23 (VisibleSim draws a random one), a colour component
+outside 0..255 (clamped), an unknown colour name (black), numbers with trailing junk (VisibleSim's
+``stoi`` ignores it) or fractional positions (truncated), a manual id of 0 (renumbered) or above
+2**32 - 1 (truncated), a target without a known format, and ``<csg>`` or ``<mesh>`` generators
+are all :class:`ConfigError`. For ``RANDOM`` ids VisibleSim's count of modules is wrong when a
+``blockBox`` is present with any other module source (it keeps only the last box's size, then
+reads past its id pool); the count here is the true one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import os
+import random
+import re
+import stat
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+
+import defusedxml
+import defusedxml.ElementTree as DET
+
+from .lattice import Cell, Grid
+from .world import Module, World, WorldError
+
+Color = tuple[int, int, int]
+
+#: Colour names VisibleSim accepts (``simulatorCore/src/utils/color.h``, matched case-insensitively).
+NAMED_COLORS: dict[str, Color] = {
+    "RED": (255, 0, 0),
+    "ORANGE": (255, 165, 0),
+    "YELLOW": (255, 255, 0),
+    "GREEN": (0, 255, 0),
+    "CYAN": (0, 255, 255),
+    "BLUE": (0, 0, 255),
+    "WHITE": (255, 255, 255),
+    "MAGENTA": (255, 0, 255),
+    "PINK": (255, 192, 203),
+    "GOLD": (255, 215, 0),
+    "BROWN": (153, 76, 0),
+    "GREY": (128, 128, 128),
+    "LIGHTGREY": (192, 192, 192),
+    "DARKGREY": (64, 64, 64),
+    "DARKGREEN": (0, 153, 0),
+    "LIGHTGREEN": (192, 255, 64),
+    "DARKBLUE": (0, 0, 153),
+    "LIGHTBLUE": (173, 216, 230),
+    "PURPLE": (128, 0, 128),
+    "BLACK": (0, 0, 0),
+}
+#: What VisibleSim paints a module whose file gives no colour (``Module.color`` is then None).
+DEFAULT_BLOCK_COLOR: Color = NAMED_COLORS["DARKGREY"]
+#: The colour of a target cell when neither the cell nor its target gives one.
+DEFAULT_TARGET_COLOR: Color = NAMED_COLORS["BLACK"]
+
+ID_SCHEMES = ("ORDERED", "MANUAL", "RANDOM")
+MAX_ID = 2**32 - 1  # VisibleSim's bID is uint32_t
+MAX_GRID_AXIS = 32767  # Cell3DPosition holds shorts
+#: Guards against hostile files: World allocates a dense array over the grid, one Python object per module.
+MAX_GRID_CELLS = 1 << 27
+MAX_MODULES = 1 << 20
+
+_BLOCK_KEYS = frozenset({"position", "color", "orientation", "id"})
+_LINE_KEYS = frozenset({"color", "orientation", "line", "plane", "values", "id"})
+_BOX_KEYS = frozenset({"color", "orientation", "boxOrigin", "boxSize", "id"})
+_BLOCK_LIST_KEYS = frozenset({"color", "orientation", "ids", "idseed", "idStep", "step"})
+_GRID_TARGET_FORMATS = ("grid", "relativeGrid")
+_OPAQUE_TARGET_FORMATS = ("csg",)
+_DEFAULT_VISUALS = "<visuals />"
+#: Elements the writer makes itself, so never kept as opaque extras.
+_WRITTEN_TAGS = ("vs", "world", "blockList", "targetList")
+
+_INT = re.compile(r"[+-]?\d{1,20}")  # bounded: Python refuses to convert very long digit strings
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_HEX_COLOR = re.compile(r"(?:#|0x)([0-9a-fA-F]{6})")
+_XML_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9._-]*")
+_XML_INVALID_CHAR = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+class ConfigError(ValueError):
+    """Anything wrong with a config file or with a world that cannot be written as one.
+
+    The message is one line, prefixed by ``source:line:`` when they are known, so that a command
+    line tool can print it as it is.
+    """
+
+    def __init__(self, message: str, *, source: str | None = None, line: int | None = None) -> None:
+        self.source = source
+        self.line = line
+        where = ":".join(str(part) for part in (source, line) if part is not None)
+        super().__init__(f"{where}: {message}" if where else message)
+
+
+@dataclass
+class Target:
+    """One target of ``targetList`` (applications read their goal cells from the first).
+
+    ``cells`` maps each cell to its effective colour (the cell's, else the target's, else black),
+    keeping the first colour of a repeated cell as VisibleSim's map does. Formats this module does
+    not interpret (``csg``) keep the whole element in ``xml`` so that it can be written back.
+    """
+
+    format: str = "grid"
+    cells: dict[Cell, Color] = field(default_factory=dict)
+    color: Color | None = None
+    xml: str | None = None
+
+
+@dataclass(eq=False)
+class VisibleSimConfig:
+    """A config.xml file: the world it loads, its targets, and what is kept only to be written back.
+
+    ``Module.color`` is the colour the file gives the module (its own, else ``block_color``), or
+    None when it gives none (VisibleSim then uses :data:`DEFAULT_BLOCK_COLOR`). ``id_scheme`` and
+    ``id_seed`` record how the ids were made (the seed actually used, for ``RANDOM``); writing
+    always spells the ids out. ``visuals`` and ``world_extras`` (``camera``, ``spotlight``,
+    ``obstacleList``, ...) are serialized elements; the ``*_attributes`` dicts hold the attributes
+    of ``world`` and ``blockList`` that are not interpreted here (e.g. ``blockSize``).
+    """
+
+    world: World
+    targets: list[Target] = field(default_factory=list)
+    block_color: Color | None = None
+    block_orientation: int = 0
+    id_scheme: str = "ORDERED"
+    id_seed: int | None = None
+    visuals: str | None = None
+    world_attributes: dict[str, str] = field(default_factory=dict)
+    block_list_attributes: dict[str, str] = field(default_factory=dict)
+    world_extras: list[str] = field(default_factory=list)
+
+    @property
+    def goal_cells(self) -> list[Cell]:
+        """The cells of the first target, which is the one VisibleSim loads at start-up."""
+        return list(self.targets[0].cells) if self.targets else []
+
+
+# --- reading ---------------------------------------------------------------------------
+
+
+def read_config(path_or_text: str | bytes | os.PathLike[str], *, seed: int | None = None) -> VisibleSimConfig:
+    """Read a config from a file path, or from XML text (a ``str`` starting with ``<``, or ``bytes``).
+
+    ``seed`` plays the part of VisibleSim's simulation seed (``-s`` on its command line): it seeds
+    ``RANDOM`` ids when the file has no ``idseed``.
+    """
+    if isinstance(path_or_text, bytes) or (
+        isinstance(path_or_text, str) and path_or_text.lstrip("\ufeff \t\r\n").startswith("<")
+    ):
+        return parse_config(path_or_text, seed=seed)
+    path = os.fspath(path_or_text)
+    try:
+        with open(path, "rb") as file:
+            data = file.read()
+    except OSError as err:
+        raise ConfigError(f"cannot read the file: {err.strerror or err}", source=path) from err
+    return parse_config(data, seed=seed, source=path)
+
+
+def parse_config(text: str | bytes, *, seed: int | None = None, source: str = "<string>") -> VisibleSimConfig:
+    """Parse config.xml text; ``source`` names it in error messages."""
+    root, lines = _parse_xml(text, source)
+    return _Reader(source, lines).config(root, seed)
+
+
+class _LineTreeBuilder:
+    """An ElementTree target that records the line of each start tag (ElementTree keeps none)."""
+
+    def __init__(self) -> None:
+        self._builder = ET.TreeBuilder()
+        self.lines: dict[ET.Element, int] = {}
+        self.parser: DET.DefusedXMLParser | None = None
+
+    def start(self, tag: str, attrs: dict[str, str]) -> ET.Element:
+        element = self._builder.start(tag, attrs)
+        self.lines[element] = self.parser.parser.CurrentLineNumber if self.parser else 0
+        return element
+
+    def end(self, tag: str) -> ET.Element:
+        return self._builder.end(tag)
+
+    def data(self, data: str) -> None:
+        self._builder.data(data)
+
+    def close(self) -> ET.Element:
+        return self._builder.close()
+
+
+def _parse_xml(text: str | bytes, source: str) -> tuple[ET.Element, dict[ET.Element, int]]:
+    """Parse with every DTD refused, which also stops entity expansion and external entities."""
+    target = _LineTreeBuilder()
+    parser = DET.DefusedXMLParser(target=target, forbid_dtd=True, forbid_entities=True, forbid_external=True)
+    target.parser = parser
+    try:
+        parser.feed(text)
+        root = parser.close()
+    except DET.ParseError as err:
+        line = err.position[0]
+        reason = re.sub(r": line \d+, column \d+$", "", str(err))
+        raise ConfigError(f"malformed XML: {reason}", source=source, line=line) from None
+    except defusedxml.DTDForbidden as err:
+        raise ConfigError(
+            f"hostile or unsupported XML rejected: a DTD (<!DOCTYPE {err.name}>) is not allowed in a config file",
+            source=source,
+            line=parser.parser.CurrentLineNumber,
+        ) from None
+    except defusedxml.DefusedXmlException as err:
+        raise ConfigError(f"hostile XML rejected: {err!r}", source=source, line=parser.parser.CurrentLineNumber) from None
+    return root, target.lines
+
+
+@dataclass
+class _Spec:
+    """A module as the file describes it, before its id is known."""
+
+    cell: Cell
+    color: Color | None
+    orientation: int
+    attributes: dict[str, str]
+    element: ET.Element
+    id: int | None  # only under ids="MANUAL"
+
+
+class _Reader:
+    """Turns a parsed document into a config, naming the element and line of every error."""
+
+    def __init__(self, source: str, lines: dict[ET.Element, int]) -> None:
+        self.source = source
+        self.lines = lines
+
+    def error(self, element: ET.Element, message: str) -> ConfigError:
+        return ConfigError(f"<{element.tag}> {message}", source=self.source, line=self.lines.get(element))
+
+    # --- values ---
+    def integer(self, element: ET.Element, name: str, lo: int | None = None, hi: int | None = None) -> int:
+        text = element.get(name, "")
+        if not _INT.fullmatch(text.strip()):
+            raise self.error(element, f"{name}={text!r} is not an integer")
+        value = int(text)
+        if lo is not None and value < lo:
+            raise self.error(
+                element, f"{name}={value} is below {lo}" if hi is None else f"{name}={value} is outside {lo}..{hi}"
+            )
+        if hi is not None and value > hi:
+            raise self.error(element, f"{name}={value} is outside {lo}..{hi}")
+        return value
+
+    def orientation(self, element: ET.Element, default: int) -> int:
+        if element.get("orientation") is None:
+            return default
+        text = element.get("orientation", "")
+        if not _INT.fullmatch(text.strip()):
+            raise self.error(element, f"orientation={text!r} is not an integer")
+        value = int(text)
+        if not 0 <= value < 24:
+            raise self.error(element, f"orientation={value} is outside 0..23 (VisibleSim would draw a random one)")
+        return value
+
+    def triple(self, element: ET.Element, name: str, *, integral_floats: bool = False) -> Cell:
+        """``x,y,z`` (optionally in parentheses); block positions may be written as whole floats."""
+        text = element.get(name, "")
+        body = text.strip()
+        if body.startswith("(") and body.endswith(")"):
+            body = body[1:-1]
+        parts = body.split(",")
+        values = [v for v in (_whole(part.strip(), integral_floats) for part in parts) if v is not None]
+        if len(parts) != 3 or len(values) != 3:
+            raise self.error(element, f"{name}={text!r} is not three integers x,y,z")
+        return (values[0], values[1], values[2])
+
+    def color(self, element: ET.Element, default: Color | None) -> Color | None:
+        text = element.get("color")
+        if text is None:
+            return default
+        try:
+            return parse_color(text)
+        except ConfigError as err:
+            raise self.error(element, str(err)) from None
+
+    # --- document ---
+    def config(self, root: ET.Element, seed: int | None) -> VisibleSimConfig:
+        visuals = None
+        if root.tag == "vs":
+            world_element = root.find("world")
+            if world_element is None:
+                raise self.error(root, "has no <world> element")
+            visuals_element = root.find("visuals")
+            visuals = _serialize(visuals_element) if visuals_element is not None else None
+        elif root.tag == "world":
+            world_element = root
+        else:
+            raise self.error(root, "is not a VisibleSim config: the root element must be <vs> or <world>")
+        grid = self.grid(world_element)
+        block_list = world_element.find("blockList")
+        if block_list is None:
+            raise self.error(world_element, "has no <blockList> element")
+        config = VisibleSimConfig(
+            world=World(grid),
+            visuals=visuals,
+            world_attributes={k: v for k, v in world_element.attrib.items() if k != "gridSize"},
+            world_extras=[_serialize(child) for child in world_element if child.tag not in _WRITTEN_TAGS],
+        )
+        self.block_list(block_list, config, seed)
+        target_list = world_element.find("targetList")
+        if target_list is not None:
+            config.targets = [self.target(element) for element in target_list]
+        return config
+
+    def grid(self, world: ET.Element) -> Grid:
+        if world.get("gridSize") is None:
+            raise self.error(world, "has no gridSize attribute (VisibleSim's fallback 0,0,0 is not a valid lattice)")
+        size = self.triple(world, "gridSize")
+        if any(not 0 < s <= MAX_GRID_AXIS for s in size):
+            raise self.error(world, "gridSize={},{},{} must be three integers in 1..{}".format(*size, MAX_GRID_AXIS))
+        if size[0] * size[1] * size[2] > MAX_GRID_CELLS:
+            raise self.error(world, "gridSize={},{},{} has more than {} cells".format(*size, MAX_GRID_CELLS))
+        return Grid(size)
+
+    def block_list(self, block_list: ET.Element, config: VisibleSimConfig, seed: int | None) -> None:
+        scheme = block_list.get("ids", "ORDERED").strip().upper()
+        if scheme not in ID_SCHEMES:
+            raise self.error(block_list, f"ids={block_list.get('ids')!r} is not one of {', '.join(ID_SCHEMES)}")
+        for child in block_list:
+            if child.tag in ("csg", "mesh"):
+                raise self.error(child, "is not supported: only block, blocksLine and blockBox describe lattice cells")
+        config.id_scheme = scheme
+        config.block_color = self.color(block_list, None)
+        config.block_orientation = self.orientation(block_list, 0)
+        config.block_list_attributes = {k: v for k, v in block_list.attrib.items() if k not in _BLOCK_LIST_KEYS}
+        specs = self.module_specs(block_list, config, scheme == "MANUAL")
+        ids = self.assign_ids(block_list, specs, config, seed)
+        world = config.world
+        for spec, module_id in zip(specs, ids, strict=True):
+            try:
+                world.add(Module(module_id, spec.cell, spec.orientation, spec.color, spec.attributes))
+            except WorldError as err:
+                raise self.error(spec.element, str(err)) from None
+
+    def module_specs(self, block_list: ET.Element, config: VisibleSimConfig, manual: bool) -> list[_Spec]:
+        """Every module of the list, in VisibleSim's order: blocks, then lines, then boxes."""
+        grid = config.world.grid
+        specs: list[_Spec] = []
+
+        def add(element: ET.Element, cells: list[Cell], keys: frozenset[str], module_id: int | None = None) -> None:
+            if len(specs) + len(cells) > MAX_MODULES:
+                raise self.error(element, f"makes the file describe more than {MAX_MODULES} modules")
+            color = self.color(element, config.block_color)
+            orientation = self.orientation(element, config.block_orientation)
+            attributes = {k: v for k, v in element.attrib.items() if k not in keys}
+            specs.extend(_Spec(cell, color, orientation, dict(attributes), element, module_id) for cell in cells)
+
+        for element in block_list.findall("block"):
+            if element.get("position") is None:
+                raise self.error(element, "has no position attribute")
+            module_id = None
+            if manual:
+                if element.get("id") is None:
+                    raise self.error(element, 'has no id attribute, which ids="MANUAL" requires')
+                module_id = self.integer(element, "id", 1, MAX_ID)
+            add(element, [self.triple(element, "position", integral_floats=True)], _BLOCK_KEYS, module_id)
+        plane = 0
+        for element in block_list.findall("blocksLine"):
+            if manual:
+                raise self.error(element, 'cannot be used with ids="MANUAL"')
+            line = self.integer(element, "line") if element.get("line") is not None else 0
+            if element.get("plane") is not None:
+                plane = self.integer(element, "plane")
+            add(element, [(x, line, plane) for x, flag in enumerate(element.get("values", "")) if flag == "1"], _LINE_KEYS)
+        for element in block_list.findall("blockBox"):
+            if manual:
+                raise self.error(element, 'cannot be used with ids="MANUAL"')
+            ox, oy, oz = (
+                (max(0, c) for c in self.triple(element, "boxOrigin")) if element.get("boxOrigin") is not None else (0, 0, 0)
+            )
+            ex, ey, ez = (s - 1 for s in grid.size)
+            if element.get("boxSize") is not None:
+                sx, sy, sz = self.triple(element, "boxSize")
+                ex, ey, ez = min(ex, ox + sx), min(ey, oy + sy), min(ez, oz + sz)
+            if max(0, ex - ox) * max(0, ey - oy) * max(0, ez - oz) + len(specs) > MAX_MODULES:
+                raise self.error(element, f"makes the file describe more than {MAX_MODULES} modules")
+            cells = [(x, y, z) for z in range(oz, ez) for y in range(oy, ey) for x in range(ox, ex)]
+            add(element, cells, _BOX_KEYS)
+        return specs
+
+    def assign_ids(self, block_list: ET.Element, specs: list[_Spec], config: VisibleSimConfig, seed: int | None) -> list[int]:
+        if config.id_scheme == "ORDERED":
+            return list(range(1, len(specs) + 1))
+        if config.id_scheme == "MANUAL":
+            first: dict[int, ET.Element] = {}
+            ids = []
+            for spec in specs:
+                module_id = spec.id if spec.id is not None else 0
+                if module_id in first:
+                    line = self.lines.get(first[module_id])
+                    raise self.error(spec.element, f"id={module_id} is a duplicate (first used on line {line})")
+                first[module_id] = spec.element
+                ids.append(module_id)
+            return ids
+        id_seed = self.integer(block_list, "idseed", -(2**31), 2**31 - 1) if block_list.get("idseed") is not None else -1
+        if id_seed == -1:  # VisibleSim's own "no seed" value: fall back on the simulation seed
+            id_seed = seed if seed is not None else random.SystemRandom().randint(1, 2**31 - 1)
+        step_name = "idStep" if block_list.get("idStep") is not None else "step"
+        step = self.integer(block_list, step_name, 1) if block_list.get(step_name) is not None else 1
+        if specs and 1 + (len(specs) - 1) * step > MAX_ID:
+            raise self.error(block_list, f"{step_name}={step} makes ids above {MAX_ID} for {len(specs)} modules")
+        config.id_seed = id_seed
+        return random_ids(len(specs), id_seed, step)
+
+    def target(self, element: ET.Element) -> Target:
+        """Any child element of targetList is a target, as in VisibleSim (the tag is not checked)."""
+        target_format = element.get("format")
+        if target_format in _OPAQUE_TARGET_FORMATS:
+            return Target(format=target_format, xml=_serialize(element))
+        if target_format not in _GRID_TARGET_FORMATS:
+            known = ", ".join(_GRID_TARGET_FORMATS + _OPAQUE_TARGET_FORMATS)
+            raise self.error(element, f"format={target_format!r} is not a known target format ({known})")
+        color = self.color(element, None)
+        default = color if color is not None else DEFAULT_TARGET_COLOR
+        cells: dict[Cell, Color] = {}
+        for cell in element.findall("cell"):
+            if cell.get("position") is None:
+                raise self.error(cell, "has no position attribute")
+            cell_color = self.color(cell, None)
+            cells.setdefault(self.triple(cell, "position"), cell_color if cell_color is not None else default)
+        # VisibleSim reads the first targetLine and then, through a typo, its blocksLine siblings.
+        children = list(element)
+        lines = [child for child in children if child.tag == "targetLine"][:1]
+        if lines:
+            lines += [child for child in children[children.index(lines[0]) + 1 :] if child.tag == "blocksLine"]
+        for line in lines:
+            y = self.integer(line, "line") if line.get("line") is not None else 0
+            z = self.integer(line, "plane") if line.get("plane") is not None else 0
+            line_color = self.color(line, None)
+            for x, flag in enumerate(line.get("values", "")):
+                if flag == "1":
+                    cells.setdefault((x, y, z), line_color if line_color is not None else default)
+        return Target(format=target_format, cells=cells, color=color)
+
+
+def _whole(text: str, integral_floats: bool) -> int | None:
+    if _INT.fullmatch(text):
+        return int(text)
+    if integral_floats and _NUMBER.fullmatch(text) and float(text).is_integer():
+        return int(float(text))
+    return None
+
+
+def parse_color(text: str) -> Color:
+    """A colour as VisibleSim reads them: ``r,g,b`` (0..255), ``#RRGGBB``, ``0xRRGGBB`` or a name (any case)."""
+    body = text.strip()
+    if body.count(",") >= 2:
+        parts = [part.strip() for part in body.split(",")]
+        if len(parts) != 3 or not all(_INT.fullmatch(part) for part in parts):
+            raise ConfigError(f"color={text!r} is not three integers r,g,b")
+        rgb = (int(parts[0]), int(parts[1]), int(parts[2]))
+        if not all(0 <= c <= 255 for c in rgb):
+            raise ConfigError(f"color={text!r} has a component outside 0..255")
+        return rgb
+    match = _HEX_COLOR.fullmatch(body)
+    if match:
+        value = int(match.group(1), 16)
+        return (value >> 16, (value >> 8) & 255, value & 255)
+    named = NAMED_COLORS.get(body.upper())
+    if named is None:
+        raise ConfigError(f"color={text!r} is not r,g,b, #RRGGBB, 0xRRGGBB or one of VisibleSim's colour names")
+    return named
+
+
+def _serialize(element: ET.Element) -> str:
+    """The element as text, without the layout whitespace that writing re-indents, so that it round-trips."""
+    clone = copy.deepcopy(element)
+    for node in clone.iter():
+        if len(node) and node.text is not None and not node.text.strip():
+            node.text = None
+        if node.tail is not None and not node.tail.strip():
+            node.tail = None
+    clone.tail = None
+    return ET.tostring(clone, encoding="unicode")
+
+
+# --- RANDOM ids ------------------------------------------------------------------------
+
+
+class _MT19937:
+    """The 32-bit Mersenne Twister seeded as ``std::mt19937(seed)`` is (Python's ``random`` seeds differently)."""
+
+    def __init__(self, seed: int) -> None:
+        state = [seed & 0xFFFFFFFF]
+        for i in range(1, 624):
+            previous = state[-1]
+            state.append((1812433253 * (previous ^ (previous >> 30)) + i) & 0xFFFFFFFF)
+        self._state = state
+        self._index = 624
+
+    def _twist(self) -> None:
+        s = self._state
+        for i in range(624):
+            y = (s[i] & 0x80000000) | (s[(i + 1) % 624] & 0x7FFFFFFF)
+            s[i] = s[(i + 397) % 624] ^ (y >> 1) ^ (0x9908B0DF if y & 1 else 0)
+        self._index = 0
+
+    def __call__(self) -> int:
+        if self._index == 624:
+            self._twist()
+        y = self._state[self._index]
+        self._index += 1
+        y ^= y >> 11
+        y ^= (y << 7) & 0x9D2C5680
+        y ^= (y << 15) & 0xEFC60000
+        return y ^ (y >> 18)
+
+
+def _below(generator: _MT19937, bound: int) -> int:
+    """A uniform integer in [0, bound) drawn as libstdc++'s uniform_int_distribution does from a 32-bit engine.
+
+    That is Lemire's multiply-and-reject method: the high half of a 64-bit product, redrawn while
+    the low half falls in the small biased zone.
+    """
+    if bound == 1 << 32:
+        return generator()
+    product = generator() * bound
+    if product & 0xFFFFFFFF < bound:
+        threshold = (1 << 32) % bound
+        while product & 0xFFFFFFFF < threshold:
+            product = generator() * bound
+    return product >> 32
+
+
+def random_ids(n: int, seed: int, step: int = 1) -> list[int]:
+    """The ids VisibleSim gives ``n`` modules under ``ids="RANDOM"``: 1, 1+step, ... shuffled.
+
+    Mirrors ``Simulator::generateRandomIDs``: the pool is shuffled by libstdc++'s ``std::shuffle``
+    with ``std::mt19937(seed)``. When n*n fits in 32 bits that shuffle draws one number per pair
+    of positions (after a first coin flip when n is even); otherwise it is a plain Fisher-Yates
+    walk from the front.
+    """
+    ids = [1 + k * step for k in range(n)]
+    if n < 2:
+        return ids
+    generator = _MT19937(seed)
+    if 0xFFFFFFFF // n >= n:
+        i = 1
+        if n % 2 == 0:
+            j = _below(generator, 2)
+            ids[1], ids[j] = ids[j], ids[1]
+            i = 2
+        while i < n:
+            first, second = divmod(_below(generator, (i + 1) * (i + 2)), i + 2)
+            ids[i], ids[first] = ids[first], ids[i]
+            ids[i + 1], ids[second] = ids[second], ids[i + 1]
+            i += 2
+    else:
+        for i in range(1, n):
+            j = _below(generator, i + 1)
+            ids[i], ids[j] = ids[j], ids[i]
+    return ids
+
+
+# --- writing ---------------------------------------------------------------------------
+
+
+def config_to_xml(config_or_world: VisibleSimConfig | World) -> str:
+    """The config as VisibleSim ``<vs>`` XML; ids are ``ORDERED`` when they are 1..n in order, else ``MANUAL``.
+
+    Faults are not part of the format and are not written.
+    """
+    config = config_or_world if isinstance(config_or_world, VisibleSimConfig) else VisibleSimConfig(config_or_world)
+    world = config.world
+    root = ET.Element("vs")
+    root.append(_extra(config.visuals if config.visuals is not None else _DEFAULT_VISUALS, "visuals"))
+    world_element = ET.SubElement(root, "world", {"gridSize": "{},{},{}".format(*world.grid.size)})
+    for name, value in config.world_attributes.items():
+        _set(world_element, name, value, reserved=("gridSize",))
+    for text in config.world_extras:
+        world_element.append(_extra(text, None))
+    world_element.append(_block_list(config))
+    if config.targets:
+        target_list = ET.SubElement(world_element, "targetList")
+        for target in config.targets:
+            target_list.append(_target(target))
+    ET.indent(root, space="  ")
+    return '<?xml version="1.0" encoding="UTF-8" standalone="no"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def write_config(config_or_world: VisibleSimConfig | World, path: str | os.PathLike[str]) -> None:
+    """Write the config atomically: a temporary file beside ``path``, then ``os.replace``.
+
+    The XML is built before the file system is touched, so an invalid world leaves no file; a
+    failed write removes its temporary file; an existing file keeps its permission bits.
+    """
+    text = config_to_xml(config_or_world)
+    path = os.fspath(path)
+    try:
+        _replace_atomically(path, text)
+    except OSError as err:
+        raise ConfigError(f"cannot write the file: {err.strerror or err}", source=path) from err
+
+
+def _replace_atomically(path: str, text: str) -> None:
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+    except FileNotFoundError:
+        mode = 0o644
+    fd, temporary = tempfile.mkstemp(
+        prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=os.path.dirname(os.path.abspath(path))
+    )
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as file:
+            file.write(text)
+            file.flush()
+            os.fsync(file.fileno())
+        os.chmod(temporary, mode)
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(temporary)
+        raise
+
+
+def _block_list(config: VisibleSimConfig) -> ET.Element:
+    modules = config.world.modules
+    for module in modules:
+        if isinstance(module.id, bool) or not isinstance(module.id, int) or not 1 <= module.id <= MAX_ID:
+            raise ConfigError(f"module id {module.id!r} cannot be written: VisibleSim ids are integers in 1..{MAX_ID}")
+        if not 0 <= module.orientation < 24:
+            raise ConfigError(f"module {module.id}: orientation {module.orientation!r} is outside 0..23")
+    manual = [m.id for m in modules] != list(range(1, len(modules) + 1))
+    # A default colour would also paint the modules that have none, so it is only kept when all have one.
+    default_color = config.block_color if all(m.color is not None for m in modules) else None
+    default_orientation = config.block_orientation
+    element = ET.Element("blockList")
+    if default_color is not None:
+        element.set("color", _format_color(default_color, "blockList"))
+    if default_orientation != 0:
+        if not 0 <= default_orientation < 24:
+            raise ConfigError(f"block_orientation {default_orientation!r} is outside 0..23")
+        element.set("orientation", str(default_orientation))
+    if manual:
+        element.set("ids", "MANUAL")
+    for name, value in config.block_list_attributes.items():
+        _set(element, name, value, reserved=_BLOCK_LIST_KEYS)
+    for module in modules:
+        block = ET.SubElement(element, "block", {"position": "{},{},{}".format(*module.cell)})
+        if manual:
+            block.set("id", str(module.id))
+        if module.color is not None and tuple(module.color) != default_color:
+            block.set("color", _format_color(module.color, f"module {module.id}"))
+        if module.orientation != default_orientation:
+            block.set("orientation", str(module.orientation))
+        for name, value in module.attributes.items():
+            _set(block, name, value, reserved=_BLOCK_KEYS, owner=f"module {module.id}")
+    return element
+
+
+def _target(target: Target) -> ET.Element:
+    if target.xml is not None:
+        return _extra(target.xml, None)
+    if target.format not in _GRID_TARGET_FORMATS:
+        raise ConfigError(f"target format {target.format!r} cannot be written without its xml")
+    element = ET.Element("target", {"format": target.format})
+    if target.color is not None:
+        element.set("color", _format_color(target.color, "target"))
+    default = target.color if target.color is not None else DEFAULT_TARGET_COLOR
+    for cell, color in target.cells.items():
+        if len(cell) != 3 or not all(isinstance(c, int) and not isinstance(c, bool) for c in cell):
+            raise ConfigError(f"target cell {cell!r} is not three integers")
+        child = ET.SubElement(element, "cell", {"position": "{},{},{}".format(*cell)})
+        if not isinstance(color, tuple | list) or tuple(color) != default:
+            child.set("color", _format_color(color, "target cell {},{},{}".format(*cell)))
+    return element
+
+
+def _extra(text: str, expected_tag: str | None) -> ET.Element:
+    """An element kept as text, re-parsed as safely as a config file is."""
+    try:
+        element = DET.fromstring(text, forbid_dtd=True)
+    except (DET.ParseError, defusedxml.DefusedXmlException) as err:
+        raise ConfigError(f"kept element {text[:40]!r} is not valid XML: {err}") from None
+    if expected_tag is not None and element.tag != expected_tag:
+        raise ConfigError(f"kept element <{element.tag}> should be <{expected_tag}>")
+    if element.tag in _WRITTEN_TAGS:
+        raise ConfigError(f"kept element <{element.tag}> would clash with the one written from the world")
+    return element
+
+
+def _set(element: ET.Element, name: str, value: str, *, reserved: frozenset[str] | tuple[str, ...], owner: str = "") -> None:
+    owner = owner or f"<{element.tag}>"
+    if not isinstance(name, str) or not _XML_NAME.fullmatch(name):
+        raise ConfigError(f"{owner}: attribute name {name!r} is not a valid XML name")
+    if name in reserved:
+        raise ConfigError(f"{owner}: attribute {name!r} is reserved for what the config writes itself")
+    if not isinstance(value, str) or _XML_INVALID_CHAR.search(value):
+        raise ConfigError(f"{owner}: attribute {name}={value!r} is not a string of XML characters")
+    element.set(name, value)
+
+
+def _format_color(color: Color, owner: str) -> str:
+    rgb = tuple(color) if isinstance(color, tuple | list) else ()
+    if len(rgb) != 3 or not all(isinstance(c, int) and not isinstance(c, bool) and 0 <= c <= 255 for c in rgb):
+        raise ConfigError(f"{owner}: colour {color!r} is not three integers in 0..255")
+    return "{},{},{}".format(*rgb)

@@ -1,0 +1,279 @@
+"""Gymnasium environment: one 3D Catom finds its way to a goal through a (faulty) static scaffold."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .fault_model import FaultModel, FaultSchedule
+from .faults import Fault, ResolvedFaults
+from .lattice import Cell, neighbours
+from .local_view import BelievedMotion, view_in
+from .motion_graph import UNREACHABLE, MotionGraph
+from .motion_rules import DEFAULT_RULE, motion_rules
+from .observation import DEFAULT_LAYOUT, LAYOUTS, Choices, Observer
+from .scenarios import Scenario, get_scenario
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Constants of the shaped reward (navigation-task spec section 3)."""
+
+    step_penalty: float = 0.1  # c1
+    revisit_penalty: float = 0.5  # c2
+    goal_reward: float = 150.0  # R_goal
+
+
+@dataclass(frozen=True)
+class _CellView:
+    believed: tuple[BelievedMotion, ...]
+    occupancy: np.ndarray
+
+
+class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
+    """One mobile Catom navigates, by single rotations, to a goal cell of a static scaffold.
+
+    ## Description
+    The scenario's mover moves while every other Catom stays put (VisibleSim's motion rule, see
+    ``catomnav.sim.motion_rules``). It knows only what its connectors and its neighbours' answers
+    tell it (``catomnav.sim.local_view``); faults (broken connectors, faulty cells, dead modules)
+    show only through that view. The policy picks the target cell of the next rotation.
+
+    ## Action Space
+    ``Discrete(18)`` in the default ``local-v1`` layout: one slot per candidate direction (12
+    neighbour directions, then the 6 square-face directions), the same world direction in both
+    layer parities. ``Discrete(20)`` in the paper's ``padded-v1`` layout: an index into the list of
+    candidates. Masks come from :meth:`action_masks` (sb3-contrib's convention). A masked action
+    is a failed attempt (the Catom stays and pays the penalties, ``info["invalid_action"]``); an
+    action outside the space raises ``ValueError``.
+
+    ## Observation Space
+    ``Dict`` of float32 boxes, keys in the order SB3 flattens them:
+
+    | layout | key | shape | meaning |
+    |---|---|---|---|
+    | local-v1 | goal | 3 | goal minus own centre, block units / 10 |
+    | local-v1 | mask | 18 | slots believed feasible (not yet denied here) |
+    | local-v1 | occupancy | 54 | known Catoms within two lattice steps |
+    | local-v1 | visited | 18 | slots leading to a cell visited earlier |
+    | padded-v1 | candidates | 20x3 | feasible target cells, zero padded; last row = goal |
+    | padded-v1 | goal | 3 | goal cell |
+
+    ## Rewards
+    ``r = (d(s_prev) - d(s)) - c1 - c2 * [s visited before] + R_goal * [s = goal]`` where ``d`` is
+    the number of motions to the goal on the current (faulty) motion graph; a cell from which the
+    goal cannot be reached counts as one motion further than the farthest reachable cell.
+
+    ## Starting State
+    The scenario's start cell (``start="fixed"``, the paper's protocol) or a goal cell drawn at
+    random (``start="goals"``, the paper's proposed extension); a goal drawn from the scenario's
+    goals (another one than the start); faults drawn by the fault model, if any.
+
+    ## Episode End
+    Terminated on reaching the goal, or when no action is left (``info["stuck"]``, so that an
+    all-false mask never reaches the learner). Truncated after ``max_steps`` attempts.
+
+    ## Arguments
+    ``scenario`` (name or :class:`Scenario`), ``goals`` (override), ``start``, ``max_steps``,
+    ``reward`` (:class:`RewardConfig`), ``layout``, ``rule`` (a physical motion rule), ``fault_model``.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "paper-3mm",
+        *,
+        goals: Sequence[Cell] | None = None,
+        start: str = "fixed",
+        max_steps: int = 50,
+        reward: RewardConfig | None = None,
+        layout: str = DEFAULT_LAYOUT,
+        rule: str = DEFAULT_RULE,
+        fault_model: FaultModel | None = None,
+    ) -> None:
+        self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
+        if start not in ("fixed", "goals"):
+            raise ValueError(f"start must be 'fixed' or 'goals', got {start!r}")
+        rules = motion_rules(rule)
+        if rules.variant.start_rule is not None:
+            raise ValueError(f"rule {rule!r} is a graph-building variant, not a physical motion rule")
+        if max_steps < 1:
+            raise ValueError("max_steps must be at least 1")
+        self.rules = rules
+        self.start_mode = start
+        self.max_steps = max_steps
+        self.reward_config = reward or RewardConfig()
+        self.fault_model = fault_model
+        world = self.scenario.world()
+        self.graph = MotionGraph(world, self.scenario.mover, rule)
+        self.goals: tuple[Cell, ...] = tuple(goals) if goals is not None else self.scenario.goals
+        if not self.goals:
+            raise ValueError("the environment needs at least one goal")
+        for g in self.goals:
+            if g not in self.graph.index:
+                raise ValueError("goal {},{},{} is not a cell the mover can ever reach".format(*g))
+        self._grid = world.grid
+        self._static = frozenset(self.graph.module_at)
+        self.observer = Observer(layout)
+        extent = float(max(self._grid.size))
+        bounds = {"goal": (-extent, extent) if layout == "padded-v1" else (-extent / 5, extent / 5), "candidates": (0, extent)}
+        self.observation_space = spaces.Dict(
+            {key: spaces.Box(*bounds.get(key, (0.0, 1.0)), shape, np.float32) for key, shape in LAYOUTS[layout].keys}
+        )
+        self.action_space = spaces.Discrete(self.observer.layout.n_actions)
+        self._views: dict[tuple[int, frozenset], _CellView] = {}
+        self._cell: Cell = self.scenario.start
+        self._goal: Cell = self.goals[0]
+        self._choices: Choices | None = None
+
+    # --- what the Catom sees ---------------------------------------------------------------
+    def _local_faults(self, cell: Cell, resolved: ResolvedFaults) -> frozenset:
+        if not resolved:
+            return frozenset()
+        around = neighbours(cell)
+        near = set(around)
+        for n in around:
+            near.update(neighbours(n))
+        keep = [("dead", c) for c in resolved.dead_cells if c in near]
+        keep += [("broken", c, d) for c, d in resolved.broken if c in near]
+        keep += [("faulty", c) for c in resolved.faulty_cells if c in near]
+        return frozenset(keep)
+
+    def _view(self, cell: Cell) -> _CellView:
+        key = (self.graph.index[cell], self._local_faults(cell, self._resolved))
+        found = self._views.get(key)
+        if found is None:
+            view = view_in(cell, self._grid, self._static.__contains__, self._resolved)
+            found = _CellView(tuple(view.believed_motions(self.rules)), self.observer.occupancy(view))
+            if len(self._views) > 200_000:
+                self._views.clear()
+            self._views[key] = found
+        return found
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        view = self._view(self._cell)
+        self._choices = self.observer.choices(self._cell, view.believed, self._denied)
+        return self.observer.observe(self._cell, self._goal, self._choices, view.occupancy.copy(), self._visited)
+
+    @property
+    def current_choices(self) -> Choices:
+        """The actions of the current state: each action's target cell (None if masked)."""
+        assert self._choices is not None, "call reset() first"
+        return self._choices
+
+    @property
+    def current_faults(self) -> tuple[Fault, ...]:
+        return self._faults
+
+    def action_masks(self) -> np.ndarray:
+        """Valid actions in the current state (what sb3-contrib's MaskablePPO asks for)."""
+        assert self._choices is not None, "call reset() first"
+        return self._choices.mask.copy()
+
+    # --- dynamics --------------------------------------------------------------------------
+    def _set_faults(self, faults: Sequence[Fault]) -> None:
+        self._faults = tuple(faults)
+        self._resolved = self.graph.resolve(self._faults)
+        self._succ = self.graph.mask(self._faults).successors
+        self._dist = self.graph.distances_to(self._goal, self._faults)
+        reachable = self._dist[self._dist != UNREACHABLE]
+        self._far = int(reachable.max()) + 1 if len(reachable) else 1
+
+    def _distance(self, cell: Cell) -> int:
+        d = int(self._dist[self.graph.index[cell]])
+        return self._far if d == UNREACHABLE else d
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Options: ``goal``, ``start`` (cells), ``faults`` (a list of faults or a :class:`FaultSchedule`)."""
+        super().reset(seed=seed)
+        options = options or {}
+        rng = self.np_random
+        self._goal = tuple(options["goal"]) if "goal" in options else self.goals[rng.integers(len(self.goals))]
+        if "start" in options:
+            start = tuple(options["start"])
+        elif self.start_mode == "goals":
+            starts = [g for g in self.goals if g != self._goal and self.graph.distance(g, self._goal) is not None]
+            start = starts[rng.integers(len(starts))] if starts else self.scenario.start
+        else:
+            start = self.scenario.start
+        for name, cell in (("goal", self._goal), ("start", start)):
+            if cell not in self.graph.index:
+                raise ValueError("{} {},{},{} is not a cell the mover can reach".format(name, *cell))
+        self._cell = start  # type: ignore[assignment]
+        schedule = options.get("faults")
+        if schedule is None and self.fault_model is not None:
+            schedule = self.fault_model.sample(rng, self.graph, start, self._goal)  # type: ignore[arg-type]
+        if not isinstance(schedule, FaultSchedule):
+            schedule = FaultSchedule(tuple(schedule or ()))
+        self._schedule = schedule
+        self._set_faults(schedule.initial)
+        self._steps = 0
+        self._motions = 0
+        self._denials = 0
+        self._path = [self._cell]
+        self._visited = {self._cell}
+        self._denied: set[Cell] = set()
+        self._astar_length = self.graph.distance(self._cell, self._goal, self._faults)
+        obs = self._observe()
+        return obs, self._info(stuck=False, invalid=False)
+
+    def step(self, action: int):
+        if self._choices is None:
+            raise RuntimeError("call reset() before step()")
+        try:
+            index = int(action)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be an integer in 0..{self.action_space.n - 1}, got {action!r}") from None
+        if not 0 <= index < self.action_space.n or index != action:
+            raise ValueError(f"action must be an integer in 0..{self.action_space.n - 1}, got {action!r}")
+        cfg = self.reward_config
+        before = self._distance(self._cell)
+        target = self._choices.targets[index]
+        invalid = target is None
+        self._steps += 1
+        if target is not None and self.graph.index.get(target, -1) in self._succ[self.graph.index[self._cell]]:
+            self._cell = target
+            self._motions += 1
+            self._path.append(target)
+            revisit = target in self._visited
+            self._visited.add(target)
+            self._denied = set()
+        else:
+            if target is not None:
+                self._denials += 1
+                self._denied.add(target)
+            revisit = True
+        for fault in self._schedule.appearing_at(self._steps):
+            self._set_faults((*self._faults, fault))
+        reached = self._cell == self._goal
+        reward = (before - self._distance(self._cell)) - cfg.step_penalty - cfg.revisit_penalty * revisit
+        if reached:
+            reward += cfg.goal_reward
+        obs = self._observe()
+        stuck = not reached and not self._choices.mask.any()
+        terminated = reached or stuck
+        truncated = not terminated and self._steps >= self.max_steps
+        return obs, float(reward), terminated, truncated, self._info(stuck, invalid)
+
+    def _info(self, stuck: bool, invalid: bool) -> dict[str, Any]:
+        d = int(self._dist[self.graph.index[self._cell]])
+        return {
+            "distance": None if d == UNREACHABLE else d,
+            "path": list(self._path),
+            "success": self._cell == self._goal,
+            "motions": self._motions,
+            "steps": self._steps,
+            "denied": self._denials,
+            "stuck": stuck,
+            "invalid_action": invalid,
+            "goal": self._goal,
+            "astar_length": self._astar_length,
+            "unreachable": self._astar_length is None,
+            "faults": list(self._faults),
+        }
