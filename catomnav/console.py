@@ -20,7 +20,8 @@ EXIT_FAILED = 1  # the run finished, but did not succeed (goal not reached, targ
 EXIT_USAGE = 2  # bad input: nothing was run or written
 EXIT_RUNTIME = 3  # the run could not complete (a process died, a deadlock, a time-out)
 
-stdout = Console(highlight=False, soft_wrap=True)
+# Tables keep their columns when the output is a file or a pipe (rich assumes 80 columns there).
+stdout = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
 stderr = Console(stderr=True, highlight=False)
 
 

@@ -1,11 +1,15 @@
 """Training the navigation policy with MaskablePPO (sb3-contrib), the paper's recipe made to converge.
 
 The recipe: MaskablePPO, ``MultiInputPolicy``, separate 64x64 tanh actor and critic, on the
-A*-distance shaped reward. What moves it past the plateau of SB3's defaults (+4 % over the
-shortest paths) is the discount: with the distance drop in every reward, a step toward the goal
-is already worth more than any other step, so a short horizon (gamma 0.9) makes the credit
-assignment local and the greedy policy optimal; plus an entropy bonus that decays to zero, and
-several environments stepped together. Everything else stays at the paper's values.
+A*-distance shaped reward. Three changes move it past the plateau of SB3's defaults (+4 % over
+the shortest paths), all measured on ``paper-3mm`` (see the README's training section):
+
+* the learner sees the reward times 0.01, so that the 150 of the goal does not swamp the critic
+  (the environment and every report keep the unscaled reward);
+* a shorter horizon, gamma 0.9: the distance drop in every reward already makes a step toward
+  the goal worth more than any other, so credit assignment can stay local;
+* an entropy bonus of 0.02 decayed linearly to zero, which keeps exploring until the last
+  detours are found and then lets the policy settle.
 """
 
 from __future__ import annotations
@@ -45,9 +49,10 @@ class TrainConfig:
     n_epochs: int = 10
     learning_rate: float = 3e-4
     gamma: float = 0.9
+    reward_scale: float = 0.01  # the learner's reward = environment reward x this
     gae_lambda: float = 0.95
     clip_range: float = 0.2
-    ent_coef_start: float = 0.01  # entropy bonus, decayed linearly ...
+    ent_coef_start: float = 0.02  # entropy bonus, decayed linearly ...
     ent_coef_end: float = 0.0  # ... to this value at the end of training
     vf_coef: float = 0.5
     net_arch: tuple[int, ...] = (64, 64)
@@ -70,18 +75,19 @@ class TrainConfig:
         return FaultModel(self.fault_count, self.fault_kind, self.fault_protocol, self.mid_episode)
 
 
-class TimedEnv(gym.Wrapper):
-    """Accumulates the wall time spent inside the environment, to report its share of training."""
+class LearnerEnv(gym.Wrapper):
+    """What the learner sees: the reward scaled; also times the environment, to report its share."""
 
-    def __init__(self, env: gym.Env, clock: list[float]) -> None:
+    def __init__(self, env: gym.Env, clock: list[float], reward_scale: float) -> None:
         super().__init__(env)
         self.clock = clock
+        self.reward_scale = reward_scale
 
     def step(self, action):
         t = time.perf_counter()
-        out = self.env.step(action)
+        obs, reward, terminated, truncated, info = self.env.step(action)
         self.clock[0] += time.perf_counter() - t
-        return out
+        return obs, reward * self.reward_scale, terminated, truncated, info
 
     def reset(self, **kwargs):
         t = time.perf_counter()
@@ -113,7 +119,7 @@ def make_vec_env(config: TrainConfig, clock: list[float]) -> DummyVecEnv:
     factories: list[Callable[[], gym.Env]] = []
     for k in range(config.n_envs):
         model = None if k < n_clean else faults
-        factories.append(lambda model=model: TimedEnv(Monitor(make_env(config, model)), clock))
+        factories.append(lambda model=model: LearnerEnv(Monitor(make_env(config, model)), clock, config.reward_scale))
     vec = DummyVecEnv(factories)
     vec.seed(config.seed)
     return vec

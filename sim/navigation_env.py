@@ -128,6 +128,8 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         )
         self.action_space = spaces.Discrete(self.observer.layout.n_actions)
         self._views: dict[tuple[int, frozenset], _CellView] = {}
+        self._faults: tuple[Fault, ...] = ()
+        self._resolved = self.graph.resolve(())
         self._cell: Cell = self.scenario.start
         self._goal: Cell = self.goals[0]
         self._choices: Choices | None = None
@@ -170,6 +172,19 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
     @property
     def current_faults(self) -> tuple[Fault, ...]:
         return self._faults
+
+    def observations_everywhere(self, goal: Cell) -> list[tuple[dict[str, np.ndarray], np.ndarray]]:
+        """The first observation and mask the Catom would get in every reachable cell, for ``goal``.
+
+        A fixed probe set for comparing policies decision by decision (export parity, quantisation).
+        """
+        out = []
+        for cell in self.graph.nodes:
+            view = self._view(cell)
+            choices = self.observer.choices(cell, view.believed)
+            if choices.mask.any():
+                out.append((self.observer.observe(cell, goal, choices, view.occupancy.copy(), {cell}), choices.mask))
+        return out
 
     def action_masks(self) -> np.ndarray:
         """Valid actions in the current state (what sb3-contrib's MaskablePPO asks for)."""

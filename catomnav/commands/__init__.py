@@ -1,5 +1,5 @@
 """Sub-commands of ``catomnav``; each module has ``register(subparsers)`` and a ``run(args)``."""
 
-from . import astar, motions, render, scenario
+from . import astar, evaluate, motions, policy, render, scenario, train
 
-COMMANDS = (motions, astar, scenario, render)
+COMMANDS = (motions, astar, scenario, render, train, evaluate, policy)

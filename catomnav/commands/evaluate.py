@@ -1,0 +1,109 @@
+"""``catomnav evaluate``: success and path length of a policy (and the A* baselines), with or without faults."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from rich.progress import Progress
+
+from ..console import UsageError, cell_key, print_json, stderr, stdout, table
+from ..policies.evaluation import BlindAStarAgent, EvaluationReport, OracleAStarAgent, PolicyAgent, evaluate
+from ..policies.numpy_policy import load_policy
+from ..sim.fault_model import FAULT_KINDS, PROTOCOLS, FaultModel
+from ..sim.navigation_env import NavigationEnv
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "evaluate",
+        help="evaluate a policy greedily on a scenario's goals, optionally with random faults",
+        description="Run the policy (the numpy firmware form; no torch needed) deterministically on the scenario's"
+        " goals. With --faults, faults are drawn per episode (the paper's protocol: on the path the policy takes"
+        " without faults); episodes whose faults make the goal unreachable are counted apart.",
+    )
+    p.add_argument("--scenario", default="paper-3mm", help="scenario (default: paper-3mm)")
+    p.add_argument("--policy", default="default", help="policy.npz, a training run directory, or 'default' (shipped)")
+    p.add_argument("--episodes", type=int, help="number of episodes, cycling over the goals (default: one per goal)")
+    p.add_argument("--seed", type=int, default=0, help="seed of starts and fault draws (default: 0)")
+    p.add_argument("--start", choices=("fixed", "goals"), default="fixed", help="the scenario's start, or random goals")
+    p.add_argument("--faults", type=int, default=0, metavar="K", help="faults per episode (default: 0)")
+    p.add_argument("--kind", choices=(*FAULT_KINDS, "mixed"), default="connector", help="fault kind (default: connector)")
+    p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="where faults go (default: on-path)")
+    p.add_argument("--mid-episode", type=float, default=0.0, metavar="P", help="probability a fault appears en route")
+    p.add_argument("--baselines", action="store_true", help="also evaluate blind A* and oracle A* on the same episodes")
+    p.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    p.set_defaults(run=run)
+
+
+def evaluate_agents(args: argparse.Namespace) -> list[EvaluationReport]:
+    if args.episodes is not None and args.episodes < 1:
+        raise UsageError("--episodes must be at least 1")
+    if args.faults < 0:
+        raise UsageError("--faults must be >= 0")
+    policy = PolicyAgent(load_policy(args.policy))
+    env = NavigationEnv(args.scenario, start=args.start, layout=policy.policy.layout.name)
+    faults = FaultModel(args.faults, args.kind, args.protocol, args.mid_episode) if args.faults else None
+    agents: list[Any] = [policy]
+    if args.baselines:
+        agents += [BlindAStarAgent(), OracleAStarAgent()]
+    n = args.episodes or len(env.goals)
+    reports = []
+    with Progress(console=stderr, transient=True, disable=n * len(agents) < 200) as progress:
+        for agent in agents:
+            task = progress.add_task(f"evaluating {agent.name}", total=n)
+            reports.append(
+                evaluate(
+                    agent,
+                    env,
+                    n,
+                    args.seed,
+                    faults,
+                    path_agent=policy,
+                    progress=lambda k, task=task: progress.update(task, completed=k),
+                )
+            )
+    return reports
+
+
+def run(args: argparse.Namespace) -> int:
+    reports = evaluate_agents(args)
+    main = reports[0]
+    if args.json:
+        out = main.to_json()
+        if len(reports) > 1:
+            out["baselines"] = {r.agent: r.to_json() for r in reports[1:]}
+        print_json(out)
+        return 0
+    rows = [
+        (cell_key(g.goal), g.episodes, _pct(g.success_rate), _num(g.mean_length), g.astar_length, g.unreachable)
+        for g in main.per_goal
+    ]
+    stdout.print(
+        table(f"{args.policy} on {args.scenario}", ["goal", "episodes", "success", "mean length", "A*", "unreachable"], rows)
+    )
+    summary = [
+        (
+            r.agent,
+            r.episodes,
+            _pct(r.success_rate),
+            _num(r.mean_length),
+            _num(r.astar_mean_length),
+            r.optimal_goals,
+            r.unreachable,
+        )
+        for r in reports
+    ]
+    title = "summary" + (f" ({args.faults} {args.kind} fault(s), {args.protocol})" if args.faults else "")
+    stdout.print(
+        table(title, ["agent", "episodes", "success", "mean length", "A* mean", "optimal goals", "unreachable"], summary)
+    )
+    return 0
+
+
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1%}"
+
+
+def _num(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"

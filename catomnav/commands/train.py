@@ -1,0 +1,97 @@
+"""``catomnav train``: train the navigation policy with MaskablePPO and export it for the firmware."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..console import UsageError, stdout, table
+from ..sim.observation import LAYOUTS
+
+
+def add_training_arguments(p: argparse.ArgumentParser, steps: int) -> None:
+    """Arguments shared by ``train`` and ``finetune``; defaults are TrainConfig's."""
+    p.add_argument("--scenario", default="paper-3mm", help="scenario to train on (default: paper-3mm)")
+    p.add_argument("--steps", type=int, default=steps, help=f"environment steps (default: {steps:,})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the run: same seed, same policy (default: 0)")
+    p.add_argument("--out", required=True, metavar="DIR", help="directory for model.zip, policy.npz, training.json, curve PNG")
+    p.add_argument("--n-envs", type=int, default=8, help="environments stepped together (default: 8)")
+    p.add_argument("--gamma", type=float, default=0.9, help="discount (default: 0.9)")
+    p.add_argument("--learning-rate", type=float, default=3e-4, help="Adam learning rate (default: 3e-4)")
+    p.add_argument("--ent-coef", type=float, default=0.02, help="initial entropy bonus, decayed to 0 (default: 0.02)")
+    p.add_argument("--reward-scale", type=float, default=0.01, help="learner's reward scale (default: 0.01)")
+    p.add_argument("--start", choices=("fixed", "goals"), default="fixed", help="fixed start, or random starts among goals")
+    p.add_argument("--layout", choices=tuple(LAYOUTS), default="local-v1", help="observation layout (default: local-v1)")
+    p.add_argument("--max-steps", type=int, default=50, help="step limit of an episode (default: 50)")
+    p.add_argument("--eval-every", type=int, default=10_000, help="steps between greedy evaluations (default: 10,000)")
+    p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard logs to DIR/tensorboard")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train the 64x64 navigation policy (MaskablePPO; needs the train extra)",
+        description="Train a MaskablePPO policy (MultiInputPolicy, 64x64 tanh actor and critic) on the A*-distance"
+        " shaped reward, evaluate it greedily on every goal as it learns, and write DIR/model.zip (SB3),"
+        " DIR/policy.npz (the numpy firmware form), DIR/training.json and DIR/learning_curve.png.",
+    )
+    add_training_arguments(p, 200_000)
+    p.set_defaults(run=run)
+
+
+def config_from(args: argparse.Namespace):
+    from ..policies.training import TrainConfig
+
+    if args.steps < 1 or args.n_envs < 1 or args.eval_every < 1 or args.max_steps < 1:
+        raise UsageError("--steps, --n-envs, --eval-every and --max-steps must be positive")
+    return TrainConfig(
+        scenario=args.scenario,
+        steps=args.steps,
+        seed=args.seed,
+        n_envs=args.n_envs,
+        gamma=args.gamma,
+        learning_rate=args.learning_rate,
+        ent_coef_start=args.ent_coef,
+        reward_scale=args.reward_scale,
+        start=args.start,
+        layout=args.layout,
+        max_steps=args.max_steps,
+        eval_every=args.eval_every,
+        tensorboard=args.tensorboard,
+    )
+
+
+def training_modules():
+    """Import the torch side, with a clear message when the train extra is missing."""
+    try:
+        from ..policies import training
+    except ImportError as error:
+        raise UsageError(f"training needs the train extra ({error.name} is missing): pip install -e '.[train]'") from None
+    return training
+
+
+def report(result, out: Path) -> None:
+    from ..plots import plot_learning_curve
+
+    plot_learning_curve(result.curve, out / "learning_curve.png")
+    final = result.final
+    rows = [
+        ("success rate", f"{final.success_rate:.0%}"),
+        ("mean length", f"{final.mean_length:.3f}" if final.mean_length is not None else "-"),
+        ("A* mean length", f"{final.astar_mean_length:.3f}"),
+        ("goals at the A* length", f"{final.optimal_goals}/{len(final.per_goal)}"),
+        ("wall time", f"{result.wall_s:.1f} s"),
+        ("time in the environment", f"{result.env_s:.1f} s ({result.env_s / result.wall_s:.0%})"),
+        ("exported policy", f"{out / 'policy.npz'} ({result.policy_bytes:,} bytes)"),
+    ]
+    stdout.print(table("training result", ["", "value"], rows))
+
+
+def run(args: argparse.Namespace) -> int:
+    training = training_modules()
+    config = config_from(args)
+    out = Path(args.out)
+    result = training.learn(config, out, progress_bar=not args.no_progress, log=lambda line: stdout.print(line))
+    report(result, out)
+    return 0

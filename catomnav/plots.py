@@ -1,0 +1,40 @@
+"""PNG plots of results: learning curves and success/messages curves, written atomically."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from .console import atomic_output
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_learning_curve(curve: Sequence[Mapping[str, Any]], out: str | os.PathLike[str]) -> None:
+    """Success rate and mean path length (against the A* mean) over training steps."""
+    plt = _pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True, dpi=110)
+    steps = [p["steps"] for p in curve]
+    top.plot(steps, [p["success_rate"] for p in curve], "-o", ms=3)
+    top.set_ylabel("greedy success rate")
+    top.set_ylim(-0.05, 1.05)
+    top.grid(alpha=0.3)
+    bottom.plot(steps, [p["mean_length"] for p in curve], "-o", ms=3, label="policy")
+    if curve:
+        bottom.axhline(curve[-1]["astar_mean_length"], color="black", ls="--", lw=1, label="A* (shortest)")
+    bottom.set_ylabel("mean path length (motions)")
+    bottom.set_xlabel("environment steps")
+    bottom.legend()
+    bottom.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_output(out, "wb") as handle:
+        fig.savefig(handle, format="png")
+    plt.close(fig)
