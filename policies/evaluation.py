@@ -101,6 +101,26 @@ def run_episode(agent: Agent, env: NavigationEnv, options: dict[str, Any], seed:
             return info
 
 
+def episode_options(env: NavigationEnv, goal: Cell, rng: np.random.Generator) -> dict[str, Any]:
+    """Reset options of one evaluation episode: the goal, and a random start among the goals if asked."""
+    options: dict[str, Any] = {"goal": goal, "faults": []}
+    if env.start_mode == "goals":
+        starts = [g for g in env.goals if g != goal and env.graph.distance(g, goal) is not None]
+        options["start"] = starts[int(rng.integers(len(starts)))] if starts else env.scenario.start
+    return options
+
+
+def greedy_paths(agent: Agent, env: NavigationEnv) -> dict[tuple[Cell, Cell], list[Cell]]:
+    """The fault-free path ``agent`` takes for every (start, goal) pair the environment can pose."""
+    starts = env.goals if env.start_mode == "goals" else (env.scenario.start,)
+    paths = {}
+    for goal in env.goals:
+        for start in starts:
+            if start != goal and env.graph.distance(start, goal) is not None:
+                paths[(start, goal)] = run_episode(agent, env, {"goal": goal, "start": start, "faults": []})["path"]
+    return paths
+
+
 @dataclass
 class GoalReport:
     goal: list[int]
@@ -168,22 +188,13 @@ def evaluate(
     rng = np.random.default_rng(seed)
     records: dict[Cell, list[dict[str, Any]]] = {g: [] for g in goals}
     samples: list[list[str]] = []
-    nominal: dict[Cell, list[Cell]] = {}
+    nominal = greedy_paths(path_agent or agent, env) if fault_model is not None and fault_model.protocol == "on-path" else {}
     for k in range(n):
         goal = goals[k % len(goals)]
-        options: dict[str, Any] = {"goal": goal, "faults": []}
-        if env.start_mode == "goals":
-            starts = [g for g in goals if g != goal and env.graph.distance(g, goal) is not None]
-            options["start"] = starts[int(rng.integers(len(starts)))] if starts else env.scenario.start
+        options = episode_options(env, goal, rng)
         start = tuple(options.get("start", env.scenario.start))
         if fault_model is not None:
-            path = None
-            if fault_model.protocol == "on-path":
-                key = (start, goal)
-                if key not in nominal:
-                    nominal[key] = run_episode(path_agent or agent, env, dict(options))["path"]
-                path = nominal[key]
-            schedule = fault_model.sample(rng, env.graph, start, goal, path)  # type: ignore[arg-type]
+            schedule = fault_model.sample(rng, env.graph, start, goal, nominal.get((start, goal)))  # type: ignore[arg-type]
             options["faults"] = schedule
             samples.append([describe_fault(f) for f in schedule.all])
         info = run_episode(agent, env, options, seed=seed + k)

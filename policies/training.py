@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,6 +30,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from ..sim.fault_model import FaultModel
+from ..sim.lattice import Cell
 from ..sim.navigation_env import NavigationEnv, RewardConfig
 from .evaluation import EvaluationReport, PolicyAgent, evaluate
 from .export import export_actor
@@ -69,10 +70,11 @@ class TrainConfig:
     fault_free_share: float = 0.2  # share of training environments that stay fault-free
     mid_episode: float = 0.0
 
-    def fault_model(self) -> FaultModel | None:
+    def fault_model(self, paths: Mapping[tuple[Cell, Cell], Sequence[Cell]] | None = None) -> FaultModel | None:
+        """Faults of the fault-tolerance fine-tuning; ``paths`` are the nominal paths faults go on."""
         if self.fault_count == 0 or self.fault_count == (0, 0):
             return None
-        return FaultModel(self.fault_count, self.fault_kind, self.fault_protocol, self.mid_episode)
+        return FaultModel(self.fault_count, self.fault_kind, self.fault_protocol, self.mid_episode, paths=paths)
 
 
 class LearnerEnv(gym.Wrapper):
@@ -113,8 +115,7 @@ def make_env(config: TrainConfig, fault_model: FaultModel | None = None) -> Navi
     )
 
 
-def make_vec_env(config: TrainConfig, clock: list[float]) -> DummyVecEnv:
-    faults = config.fault_model()
+def make_vec_env(config: TrainConfig, clock: list[float], faults: FaultModel | None = None) -> DummyVecEnv:
     n_clean = round(config.n_envs * config.fault_free_share) if faults else config.n_envs
     factories: list[Callable[[], gym.Env]] = []
     for k in range(config.n_envs):
@@ -191,8 +192,10 @@ class TrainResult:
     policy_bytes: int
 
 
-def build_model(config: TrainConfig, env: DummyVecEnv, out_dir: Path | None) -> MaskablePPO:
-    return MaskablePPO(
+def build_model(
+    env: DummyVecEnv, out_dir: Path | None, config: TrainConfig, algorithm: type[MaskablePPO] = MaskablePPO, **kwargs: Any
+) -> MaskablePPO:
+    return algorithm(
         "MultiInputPolicy",
         env,
         learning_rate=config.learning_rate,
@@ -209,26 +212,29 @@ def build_model(config: TrainConfig, env: DummyVecEnv, out_dir: Path | None) -> 
         seed=config.seed,
         device="cpu",
         verbose=0,
+        **kwargs,
     )
 
 
 def learn(
     config: TrainConfig,
     out_dir: str | Path | None,
-    model: MaskablePPO | None = None,
+    make_model: Callable[[DummyVecEnv, Path | None], MaskablePPO] | None = None,
+    faults: FaultModel | None = None,
     progress_bar: bool = True,
     log: Callable[[str], None] = print,
     extra_callbacks: list[BaseCallback] | None = None,
 ) -> TrainResult:
-    """Train (or continue ``model``) for ``config.steps`` steps; write the run to ``out_dir`` if given."""
+    """Train a model from ``make_model(env, out_dir)`` for ``config.steps`` steps; write the run to ``out_dir``.
+
+    ``faults`` (default: none) are drawn in the training environments but a share
+    ``config.fault_free_share`` of them, as fault-tolerant fine-tuning does.
+    """
     th.set_num_threads(1)
     out = Path(out_dir) if out_dir is not None else None
     clock = [0.0]
-    env = make_vec_env(config, clock)
-    if model is None:
-        model = build_model(config, env, out)
-    else:
-        model.set_env(env)
+    env = make_vec_env(config, clock, faults)
+    model = make_model(env, out) if make_model is not None else build_model(env, out, config)
     curve: list[dict[str, Any]] = []
     evaluation = GreedyEvaluation(config, config.eval_every, curve, log)
     callbacks = CallbackList(

@@ -7,7 +7,7 @@ A schedule can also hold faults that appear mid-episode, while the Catom is on i
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,13 +42,16 @@ class FaultModel:
 
     ``count`` faults (or a count drawn uniformly from an inclusive ``(low, high)`` range) of one
     ``kind`` (or ``"mixed"``), placed by ``protocol``. Each fault appears mid-episode with
-    probability ``mid_episode``, after a random number of steps along the nominal path.
+    probability ``mid_episode``, after a random number of steps along the nominal path. The
+    nominal path of a (start, goal) pair is the one in ``paths`` (e.g. the path a trained policy
+    takes without faults, the paper's protocol), else a shortest path.
     """
 
     count: int | tuple[int, int] = 1
     kind: str = "connector"
     protocol: str = "on-path"
     mid_episode: float = 0.0
+    paths: Mapping[tuple[Cell, Cell], Sequence[Cell]] | None = field(default=None, repr=False, compare=False)
     kinds: tuple[str, ...] = field(default=(), repr=False)
 
     def __post_init__(self) -> None:
@@ -71,6 +74,8 @@ class FaultModel:
     ) -> FaultSchedule:
         low, high = self.count if isinstance(self.count, tuple) else (self.count, self.count)
         n = int(rng.integers(low, high + 1))
+        if path is None and self.paths is not None:
+            path = self.paths.get((start, goal))
         nominal = list(path) if path is not None else graph.shortest_path(goal, [], start) or [start]
         initial: list[Fault] = []
         appearing: list[tuple[int, Fault]] = []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -57,10 +58,10 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
 
     | layout | key | shape | meaning |
     |---|---|---|---|
-    | local-v1 | goal | 3 | goal minus own centre, block units / 10 |
+    | local-v1 | goal | 3 | goal minus own centre, in block units |
     | local-v1 | mask | 18 | slots believed feasible (not yet denied here) |
     | local-v1 | occupancy | 54 | known Catoms within two lattice steps |
-    | local-v1 | visited | 18 | slots leading to a cell visited earlier |
+    | local-v1 | visited | 18 | visits so far of each slot's target cell, capped at 3, / 3 |
     | padded-v1 | candidates | 20x3 | feasible target cells, zero padded; last row = goal |
     | padded-v1 | goal | 3 | goal cell |
 
@@ -122,7 +123,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._static = frozenset(self.graph.module_at)
         self.observer = Observer(layout)
         extent = float(max(self._grid.size))
-        bounds = {"goal": (-extent, extent) if layout == "padded-v1" else (-extent / 5, extent / 5), "candidates": (0, extent)}
+        bounds = {"goal": (-2 * extent, 2 * extent), "candidates": (0, extent)}
         self.observation_space = spaces.Dict(
             {key: spaces.Box(*bounds.get(key, (0.0, 1.0)), shape, np.float32) for key, shape in LAYOUTS[layout].keys}
         )
@@ -232,7 +233,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._motions = 0
         self._denials = 0
         self._path = [self._cell]
-        self._visited = {self._cell}
+        self._visited = Counter({self._cell: 1})
         self._denied: set[Cell] = set()
         self._astar_length = self.graph.distance(self._cell, self._goal, self._faults)
         obs = self._observe()
@@ -257,7 +258,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
             self._motions += 1
             self._path.append(target)
             revisit = target in self._visited
-            self._visited.add(target)
+            self._visited[target] += 1
             self._denied = set()
         else:
             if target is not None:

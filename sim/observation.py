@@ -7,8 +7,10 @@ Catom. Two layouts exist:
 * ``local-v1`` (default): 18 fixed action slots, one per candidate direction (the 12 neighbour
   directions, then the 6 square-face directions), whose world meaning is the same in both layer
   parities. Observation keys: ``mask`` (believed feasible slots), ``goal`` (goal minus own centre,
-  in block units / 10), ``occupancy`` (known modules among the 54 cells within two lattice steps)
-  and ``visited`` (slots leading to a cell visited earlier in the episode).
+  in block units), ``occupancy`` (known modules among the 54 cells within two lattice steps)
+  and ``visited`` (how often the slot's target cell was visited earlier in the episode: 0, 1/3,
+  2/3, or 1 for three visits or more; a count rather than a flag, so that a deterministic policy
+  caught in a loop sees its observation change and can leave it).
 * ``padded-v1`` (the paper's): actions index a list of 20 candidates; ``candidates`` holds the
   feasible target cells (absolute coordinates) padded with zeros, the last row holds the goal and
   is always masked; ``goal`` is the absolute goal cell.
@@ -16,7 +18,7 @@ Catom. Two layouts exist:
 
 from __future__ import annotations
 
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +28,7 @@ from .local_view import BelievedMotion, LocalView
 
 N_SLOTS = 18
 PADDED_SLOTS = 20
-GOAL_SCALE = 1.0
+VISIT_CAP = 3
 
 
 def _slot_vectors() -> tuple[tuple[float, float, float], ...]:
@@ -158,8 +160,9 @@ class Observer:
         goal: Cell,
         choices: Choices,
         occupancy: np.ndarray | None,
-        visited: Collection[Cell] = (),
+        visited: Mapping[Cell, int] | Collection[Cell] = (),
     ) -> dict[str, np.ndarray]:
+        """The policy input; ``visited`` counts visits per cell (a plain collection counts each once)."""
         if self.layout.name == "padded-v1":
             candidates = np.zeros((PADDED_SLOTS, 3), dtype=np.float32)
             for k, t in enumerate(choices.targets):
@@ -168,7 +171,8 @@ class Observer:
             candidates[-1] = goal
             return {"candidates": candidates, "goal": np.asarray(goal, dtype=np.float32)}
         here, there = world_position(cell, 1.0), world_position(goal, 1.0)
-        rel = np.array([there[0] - here[0], there[1] - here[1], there[2] - here[2]], dtype=np.float32) / GOAL_SCALE
-        seen = np.array([t is not None and t in visited for t in choices.targets], dtype=np.float32)
+        rel = np.array([there[0] - here[0], there[1] - here[1], there[2] - here[2]], dtype=np.float32)
+        counts = visited if isinstance(visited, Mapping) else dict.fromkeys(visited, 1)
+        seen = np.array([min(counts.get(t, 0), VISIT_CAP) for t in choices.targets], dtype=np.float32) / VISIT_CAP
         assert occupancy is not None
         return {"goal": rel, "mask": choices.mask.astype(np.float32), "occupancy": occupancy, "visited": seen}

@@ -1,0 +1,63 @@
+"""``catomnav finetune``: fault-tolerant fine-tuning with a KL penalty toward the pre-trained policy."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+from ..console import UsageError, stdout
+from ..sim.fault_model import FAULT_KINDS, PROTOCOLS
+from .train import add_training_arguments, config_from, report, training_modules
+
+
+def _fault_count(text: str) -> int | tuple[int, int]:
+    low, _, high = text.partition("-")
+    try:
+        count = (int(low), int(high)) if high else int(low)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a fault count: give K or a range LOW-HIGH") from None
+    if (min(count) if isinstance(count, tuple) else count) < 1:
+        raise argparse.ArgumentTypeError("the fault count must be at least 1")
+    return count
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "finetune",
+        help="fine-tune a policy on random faults, with a KL penalty toward the pre-trained policy",
+        description="Continue MaskablePPO from a pre-trained policy on episodes with random faults (placed on the"
+        " paths the pre-trained policy takes without faults, the paper's protocol), adding"
+        " kl-coef * KL(pi_ref || pi) over the masked action distributions to the loss so that the fault-free"
+        " routes are kept. From a run directory the SB3 model (actor and critic) is continued; from a policy file or"
+        " 'default' only the actor is known and the critic starts fresh. Same outputs as `train`.",
+    )
+    p.add_argument("--from", dest="source", default="default", help="run directory, policy.npz, or 'default'")
+    p.add_argument("--faults", type=_fault_count, default=(1, 3), metavar="K", help="faults per episode, K or LOW-HIGH (1-3)")
+    p.add_argument("--kind", choices=(*FAULT_KINDS, "mixed"), default="connector", help="fault kind (default: connector)")
+    p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="where faults go (default: on-path)")
+    p.add_argument("--mid-episode", type=float, default=0.0, metavar="P", help="probability a fault appears en route")
+    p.add_argument("--fault-free-share", type=float, default=0.2, help="share of fault-free environments (default: 0.2)")
+    p.add_argument("--kl-coef", type=float, default=0.05, help="weight of the KL penalty (default: 0.05)")
+    add_training_arguments(p, 300_000)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    training_modules()
+    from ..policies.kl_finetune import finetune
+
+    if args.kl_coef < 0 or not 0 <= args.fault_free_share <= 1:
+        raise UsageError("--kl-coef must be >= 0 and --fault-free-share in [0, 1]")
+    config = replace(
+        config_from(args),
+        fault_count=args.faults,
+        fault_kind=args.kind,
+        fault_protocol=args.protocol,
+        mid_episode=args.mid_episode,
+        fault_free_share=args.fault_free_share,
+    )
+    out = Path(args.out)
+    result = finetune(config, args.source, args.kl_coef, out, progress_bar=not args.no_progress, log=stdout.print)
+    report(result, out)
+    return 0
