@@ -38,3 +38,27 @@ def plot_learning_curve(curve: Sequence[Mapping[str, Any]], out: str | os.PathLi
     with atomic_output(out, "wb") as handle:
         fig.savefig(handle, format="png")
     plt.close(fig)
+
+
+def plot_fault_curves(rows: Sequence[Mapping[str, Any]], out: str | os.PathLike[str], title: str = "") -> None:
+    """One panel per fault kind: success rate (reachable episodes) against the number of faults, a line per agent."""
+    plt = _pyplot()
+    kinds = list(dict.fromkeys(r["kind"] for r in rows))
+    agents = list(dict.fromkeys(r["agent"] for r in rows))
+    fig, axes = plt.subplots(1, len(kinds), figsize=(4.2 * len(kinds), 3.8), sharey=True, dpi=110, squeeze=False)
+    for ax, kind in zip(axes[0], kinds, strict=True):
+        for agent in agents:
+            points = sorted((r["faults"], r["success_rate"]) for r in rows if r["kind"] == kind and r["agent"] == agent)
+            ax.plot([p[0] for p in points], [p[1] for p in points], "-o", ms=4, label=agent)
+        ax.set_title(f"{kind} faults")
+        ax.set_xlabel("faults per episode")
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("success rate (reachable episodes)")
+    axes[0][-1].legend(fontsize=8, loc="lower left")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_output(out, "wb") as handle:
+        fig.savefig(handle, format="png")
+    plt.close(fig)

@@ -19,10 +19,11 @@ from typing import Annotated, ClassVar, TypeVar
 from . import wire
 from .wire import Cell, Record
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 WORLD_ID = 0  # the world authority; module ids are >= 1
 MAX_KIND = 127  # kind ids stay a one-byte msgpack fixint
 MAX_RECORDS = 16384  # longest GatherReply: a gathered region of a large ensemble
+N_CONNECTORS = 12  # a 3D Catom's connectors, one per lattice direction
 
 
 class Traffic(StrEnum):
@@ -76,6 +77,7 @@ Mask = Annotated[int, wire.MASK]
 Orientation = Annotated[int, wire.IntRange(0, 23)]
 CellField = Annotated[Cell, wire.CELL]
 MaybeCellField = Annotated[Cell | None, wire.Nullable(wire.CELL)]
+NeighbourIds = Annotated[tuple[int, ...], wire.ListOf(wire.NODE_ID, N_CONNECTORS)]
 RecordsField = Annotated[tuple[Record, ...], wire.ListOf(wire.Struct(wire.CELL, wire.MASK, wire.MASK), MAX_RECORDS)]
 
 ENVELOPE = ("run", "sender", "receiver")
@@ -142,13 +144,17 @@ class Hello(Message):
 @dataclass(frozen=True, slots=True)
 class RunControl(Message):
     """Start / stop / shut down. ``goal`` and ``max_steps`` (0 = no limit) only mean something for START,
-    where they turn the receiver into a mobile Catom heading for ``goal``."""
+    where they turn the receiver into a mobile Catom heading for ``goal``. START also carries what a
+    Catom knows of itself physically: the ``grid`` size of the lattice it lives in and which of its
+    connectors are broken (``broken_mask``). A module sends STOP to the world when it stops moving."""
 
     KIND = 2
     TRAFFIC = Traffic.WORLD
     command: Annotated[RunCommand, wire.EnumCode(RunCommand)]
     goal: MaybeCellField = None
     max_steps: Count = 0
+    grid: MaybeCellField = None
+    broken_mask: Mask = 0
 
 
 @register
@@ -199,12 +205,17 @@ class MotionDone(Message):
 @register
 @dataclass(frozen=True, slots=True)
 class NeighbourChanged(Message):
-    """A motion changed the receiver's contacts: which of its 12 connectors now touch a module."""
+    """The receiver's contacts (at start, or after a motion): which of its 12 connectors touch a module.
+
+    ``neighbours`` names the module behind each set bit of ``occupied_mask``, in connector order: what
+    a Catom's connector learns of the module it latched onto, so that it can address it.
+    """
 
     KIND = 7
     TRAFFIC = Traffic.WORLD
     cell: CellField
     occupied_mask: Mask
+    neighbours: NeighbourIds = ()
 
 
 # --- module-to-module traffic: what goes through a Catom's connectors ------------------------------

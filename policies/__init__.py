@@ -1,7 +1,7 @@
 """Navigation policies: the numpy firmware form and its evaluation (torch-free), and training (torch).
 
-Importing this package never imports torch: ``training``, ``export`` and ``kl_finetune`` do, and
-only those need the ``train`` extra.
+Importing this package never imports torch: ``training``, ``export``, ``kl_finetune`` and
+``multi_agent`` do, and only those need the ``train`` extra (``multi_evaluation`` does not).
 """
 
 from .numpy_policy import DEFAULT_POLICY, NumpyPolicy, PolicyFileError, load_policy

@@ -27,13 +27,15 @@ import torch as th
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from ..sim.fault_model import FaultModel
 from ..sim.lattice import Cell
+from ..sim.multi_navigation_env import MultiNavigationEnv
 from ..sim.navigation_env import NavigationEnv, RewardConfig
 from .evaluation import EvaluationReport, PolicyAgent, evaluate
 from .export import export_actor
+from .multi_evaluation import MultiAgentReport
 from .numpy_policy import NumpyPolicy
 
 
@@ -42,6 +44,7 @@ class TrainConfig:
     """Every knob of a training run (saved next to the model as config.json)."""
 
     scenario: str = "paper-3mm"
+    goals: tuple[tuple[int, int, int], ...] | None = None  # a subset of the scenario's goals (default: all)
     steps: int = 300_000  # environment steps in total
     seed: int = 0
     n_envs: int = 8  # environments stepped together (DummyVecEnv)
@@ -107,6 +110,7 @@ class LearnerEnv(gym.Wrapper):
 def make_env(config: TrainConfig, fault_model: FaultModel | None = None) -> NavigationEnv:
     return NavigationEnv(
         config.scenario,
+        goals=config.goals,
         start=config.start,
         max_steps=config.max_steps,
         reward=config.reward,
@@ -142,17 +146,24 @@ class EntropySchedule(BaseCallback):
 
 
 class GreedyEvaluation(BaseCallback):
-    """Every ``every`` steps: export the actor to numpy and evaluate it greedily on every goal."""
+    """Every ``every`` steps: export the actor to numpy and evaluate it greedily on every goal (in ``env``)."""
 
-    def __init__(self, config: TrainConfig, every: int, curve: list[dict[str, Any]], log: Callable[[str], None]) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        every: int,
+        curve: list[dict[str, Any]],
+        log: Callable[[str], None],
+        env: NavigationEnv | MultiNavigationEnv | None = None,
+    ) -> None:
         super().__init__()
         self.config = config
         self.every = every
         self.curve = curve
         self.log = log
-        self.env = make_env(config)
+        self.env = env if env is not None else make_env(config)
         self._next = every
-        self.last: EvaluationReport | None = None
+        self.last: EvaluationReport | MultiAgentReport | None = None
 
     def evaluate_now(self) -> EvaluationReport:
         policy = export_actor(self.model.policy, self.env.observer.layout)
@@ -185,7 +196,7 @@ class GreedyEvaluation(BaseCallback):
 class TrainResult:
     model: MaskablePPO
     policy: NumpyPolicy
-    final: EvaluationReport
+    final: EvaluationReport | MultiAgentReport
     curve: list[dict[str, Any]]
     wall_s: float
     env_s: float
@@ -224,19 +235,25 @@ def learn(
     progress_bar: bool = True,
     log: Callable[[str], None] = print,
     extra_callbacks: list[BaseCallback] | None = None,
+    make_vec: Callable[[list[float]], VecEnv] | None = None,
+    make_evaluation: Callable[[list[dict[str, Any]], Callable[[str], None]], GreedyEvaluation] | None = None,
 ) -> TrainResult:
     """Train a model from ``make_model(env, out_dir)`` for ``config.steps`` steps; write the run to ``out_dir``.
 
     ``faults`` (default: none) are drawn in the training environments but a share
-    ``config.fault_free_share`` of them, as fault-tolerant fine-tuning does.
+    ``config.fault_free_share`` of them, as fault-tolerant fine-tuning does. ``make_vec(clock)`` and
+    ``make_evaluation(curve, log)`` replace the training environments and the evaluation callback
+    (the multi-agent form, ``multi_agent.learn_multi_agent``).
     """
     th.set_num_threads(1)
     out = Path(out_dir) if out_dir is not None else None
     clock = [0.0]
-    env = make_vec_env(config, clock, faults)
+    env = make_vec(clock) if make_vec is not None else make_vec_env(config, clock, faults)
     model = make_model(env, out) if make_model is not None else build_model(env, out, config)
     curve: list[dict[str, Any]] = []
-    evaluation = GreedyEvaluation(config, config.eval_every, curve, log)
+    evaluation = (
+        make_evaluation(curve, log) if make_evaluation is not None else GreedyEvaluation(config, config.eval_every, curve, log)
+    )
     callbacks = CallbackList(
         [EntropySchedule(config.ent_coef_start, config.ent_coef_end, config.steps), evaluation, *(extra_callbacks or [])]
     )

@@ -218,6 +218,17 @@ class MotionRules:
             cache[states] = found
         return found
 
+    def allows(self, parity: int, states: bytes, link: int) -> bool:
+        """Whether the one link ``link`` is possible in ``states``: the test of :meth:`feasible_links` for a
+        single link, uncached, for callers that ask about one motion in neighbourhoods that rarely recur."""
+        s = states
+        if any(s[a] == OCCUPIED and s[b] == OCCUPIED for a, b in self._mover_pairs[parity]):
+            return False
+        c = self._checks[parity][link]
+        if s[c.pivot] != OCCUPIED or s[c.target] != EMPTY or any(s[k] == OCCUPIED for k in c.must_be_empty):
+            return False
+        return not any(s[a] == OCCUPIED and s[b] == OCCUPIED for a, b in c.pairs)
+
     def _evaluate(self, parity: int, s: bytes) -> tuple[int, ...]:
         if any(s[a] == OCCUPIED and s[b] == OCCUPIED for a, b in self._mover_pairs[parity]):
             return ()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -12,28 +11,26 @@ import numpy as np
 from gymnasium import spaces
 
 from .fault_model import FaultModel, FaultSchedule
-from .faults import Fault, ResolvedFaults
-from .lattice import Cell, neighbours
-from .local_view import BelievedMotion, view_in
-from .motion_graph import UNREACHABLE, MotionGraph
+from .faults import Fault
+from .lattice import Cell
+from .motion_graph import MotionGraph
 from .motion_rules import DEFAULT_RULE, motion_rules
-from .observation import DEFAULT_LAYOUT, LAYOUTS, Choices, Observer
+from .navigation_core import (
+    CellView,
+    GoalDistances,
+    RewardConfig,
+    TripLog,
+    ViewCache,
+    action_index,
+    cell_view,
+    local_faults,
+    navigation_observation_space,
+    shaped_reward,
+)
+from .observation import DEFAULT_LAYOUT, Choices, Observer
 from .scenarios import Scenario, get_scenario
 
-
-@dataclass(frozen=True)
-class RewardConfig:
-    """Constants of the shaped reward (navigation-task spec section 3)."""
-
-    step_penalty: float = 0.1  # c1
-    revisit_penalty: float = 0.5  # c2
-    goal_reward: float = 150.0  # R_goal
-
-
-@dataclass(frozen=True)
-class _CellView:
-    believed: tuple[BelievedMotion, ...]
-    occupancy: np.ndarray
+__all__ = ["NavigationEnv", "RewardConfig"]
 
 
 class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
@@ -122,13 +119,9 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._grid = world.grid
         self._static = frozenset(self.graph.module_at)
         self.observer = Observer(layout)
-        extent = float(max(self._grid.size))
-        bounds = {"goal": (-2 * extent, 2 * extent), "candidates": (0, extent)}
-        self.observation_space = spaces.Dict(
-            {key: spaces.Box(*bounds.get(key, (0.0, 1.0)), shape, np.float32) for key, shape in LAYOUTS[layout].keys}
-        )
+        self.observation_space = navigation_observation_space(layout, self._grid)
         self.action_space = spaces.Discrete(self.observer.layout.n_actions)
-        self._views: dict[tuple[int, frozenset], _CellView] = {}
+        self._views = ViewCache()
         self._faults: tuple[Fault, ...] = ()
         self._resolved = self.graph.resolve(())
         self._cell: Cell = self.scenario.start
@@ -136,28 +129,13 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._choices: Choices | None = None
 
     # --- what the Catom sees ---------------------------------------------------------------
-    def _local_faults(self, cell: Cell, resolved: ResolvedFaults) -> frozenset:
-        if not resolved:
-            return frozenset()
-        around = neighbours(cell)
-        near = set(around)
-        for n in around:
-            near.update(neighbours(n))
-        keep = [("dead", c) for c in resolved.dead_cells if c in near]
-        keep += [("broken", c, d) for c, d in resolved.broken if c in near]
-        keep += [("faulty", c) for c in resolved.faulty_cells if c in near]
-        return frozenset(keep)
-
-    def _view(self, cell: Cell) -> _CellView:
-        key = (self.graph.index[cell], self._local_faults(cell, self._resolved))
-        found = self._views.get(key)
-        if found is None:
-            view = view_in(cell, self._grid, self._static.__contains__, self._resolved)
-            found = _CellView(tuple(view.believed_motions(self.rules)), self.observer.occupancy(view))
-            if len(self._views) > 200_000:
-                self._views.clear()
-            self._views[key] = found
-        return found
+    def _view(self, cell: Cell) -> CellView:
+        """The static structure around ``cell`` never changes: the cell and the faults near it decide the view."""
+        resolved = self._resolved
+        return self._views.get(
+            (self.graph.index[cell], local_faults(cell, resolved)),
+            lambda: cell_view(cell, self._grid, self._static.__contains__, resolved, self.rules, self.observer),
+        )
 
     def _observe(self) -> dict[str, np.ndarray]:
         view = self._view(self._cell)
@@ -197,13 +175,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._faults = tuple(faults)
         self._resolved = self.graph.resolve(self._faults)
         self._succ = self.graph.mask(self._faults).successors
-        self._dist = self.graph.distances_to(self._goal, self._faults)
-        reachable = self._dist[self._dist != UNREACHABLE]
-        self._far = int(reachable.max()) + 1 if len(reachable) else 1
-
-    def _distance(self, cell: Cell) -> int:
-        d = int(self._dist[self.graph.index[cell]])
-        return self._far if d == UNREACHABLE else d
+        self._distances = GoalDistances.to(self.graph, self._goal, self._faults)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Options: ``goal``, ``start`` (cells), ``faults`` (a list of faults or a :class:`FaultSchedule`)."""
@@ -229,67 +201,43 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
             schedule = FaultSchedule(tuple(schedule or ()))
         self._schedule = schedule
         self._set_faults(schedule.initial)
+        self._log = TripLog(self._goal, [self._cell], self._distances.exact(self._cell))
         self._steps = 0
-        self._motions = 0
-        self._denials = 0
-        self._path = [self._cell]
         self._visited = Counter({self._cell: 1})
         self._denied: set[Cell] = set()
-        self._astar_length = self.graph.distance(self._cell, self._goal, self._faults)
         obs = self._observe()
         return obs, self._info(stuck=False, invalid=False)
 
     def step(self, action: int):
         if self._choices is None:
             raise RuntimeError("call reset() before step()")
-        try:
-            index = int(action)
-        except (TypeError, ValueError):
-            raise ValueError(f"action must be an integer in 0..{self.action_space.n - 1}, got {action!r}") from None
-        if not 0 <= index < self.action_space.n or index != action:
-            raise ValueError(f"action must be an integer in 0..{self.action_space.n - 1}, got {action!r}")
-        cfg = self.reward_config
-        before = self._distance(self._cell)
+        index = action_index(action, int(self.action_space.n))
+        log = self._log
+        before = self._distances(self._cell)
         target = self._choices.targets[index]
         invalid = target is None
         self._steps += 1
         if target is not None and self.graph.index.get(target, -1) in self._succ[self.graph.index[self._cell]]:
             self._cell = target
-            self._motions += 1
-            self._path.append(target)
+            log.motions += 1
+            log.path.append(target)
             revisit = target in self._visited
             self._visited[target] += 1
             self._denied = set()
         else:
             if target is not None:
-                self._denials += 1
+                log.denials += 1
                 self._denied.add(target)
             revisit = True
         for fault in self._schedule.appearing_at(self._steps):
             self._set_faults((*self._faults, fault))
         reached = self._cell == self._goal
-        reward = (before - self._distance(self._cell)) - cfg.step_penalty - cfg.revisit_penalty * revisit
-        if reached:
-            reward += cfg.goal_reward
+        reward = shaped_reward(self.reward_config, before, self._distances(self._cell), revisit, reached)
         obs = self._observe()
         stuck = not reached and not self._choices.mask.any()
         terminated = reached or stuck
         truncated = not terminated and self._steps >= self.max_steps
-        return obs, float(reward), terminated, truncated, self._info(stuck, invalid)
+        return obs, reward, terminated, truncated, self._info(stuck, invalid)
 
     def _info(self, stuck: bool, invalid: bool) -> dict[str, Any]:
-        d = int(self._dist[self.graph.index[self._cell]])
-        return {
-            "distance": None if d == UNREACHABLE else d,
-            "path": list(self._path),
-            "success": self._cell == self._goal,
-            "motions": self._motions,
-            "steps": self._steps,
-            "denied": self._denials,
-            "stuck": stuck,
-            "invalid_action": invalid,
-            "goal": self._goal,
-            "astar_length": self._astar_length,
-            "unreachable": self._astar_length is None,
-            "faults": list(self._faults),
-        }
+        return self._log.info(self._distances.exact(self._cell), self._steps, stuck, invalid, self._faults)

@@ -9,8 +9,10 @@ from rich.progress import Progress
 
 from ..console import UsageError, cell_key, print_json, stderr, stdout, table
 from ..policies.evaluation import BlindAStarAgent, EvaluationReport, OracleAStarAgent, PolicyAgent, evaluate
+from ..policies.multi_evaluation import DEFAULT_EPISODES, IndependentAStarAgents, SharedPolicyAgent, evaluate_multi
 from ..policies.numpy_policy import load_policy
 from ..sim.fault_model import FAULT_KINDS, PROTOCOLS, FaultModel
+from ..sim.multi_navigation_env import MultiNavigationEnv
 from ..sim.navigation_env import NavigationEnv
 
 
@@ -27,12 +29,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, help="number of episodes, cycling over the goals (default: one per goal)")
     p.add_argument("--seed", type=int, default=0, help="seed of starts and fault draws (default: 0)")
     p.add_argument("--start", choices=("fixed", "goals"), default="fixed", help="the scenario's start, or random goals")
+    p.add_argument("--max-steps", type=int, default=50, help="step limit of an episode (default: 50)")
     p.add_argument("--faults", type=int, default=0, metavar="K", help="faults per episode (default: 0)")
     p.add_argument("--kind", choices=(*FAULT_KINDS, "mixed"), default="connector", help="fault kind (default: connector)")
     p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="where faults go (default: on-path)")
     p.add_argument("--mid-episode", type=float, default=0.0, metavar="P", help="probability a fault appears en route")
     p.add_argument("--baselines", action="store_true", help="also evaluate blind A* and oracle A* on the same episodes")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    p.add_argument(
+        "--multi-agent",
+        action="store_true",
+        help="PettingZoo form: --agents Catoms at once, the policy shared by all, against independent A* agents"
+        " (--start goals: agents placed at random)",
+    )
+    p.add_argument("--agents", type=int, metavar="N", help="Catoms navigating at once, with --multi-agent (default: 4)")
     p.set_defaults(run=run)
 
 
@@ -42,7 +52,9 @@ def evaluate_agents(args: argparse.Namespace) -> list[EvaluationReport]:
     if args.faults < 0:
         raise UsageError("--faults must be >= 0")
     policy = PolicyAgent(load_policy(args.policy))
-    env = NavigationEnv(args.scenario, start=args.start, layout=policy.policy.layout.name)
+    if args.max_steps < 1:
+        raise UsageError("--max-steps must be at least 1")
+    env = NavigationEnv(args.scenario, start=args.start, layout=policy.policy.layout.name, max_steps=args.max_steps)
     faults = FaultModel(args.faults, args.kind, args.protocol, args.mid_episode) if args.faults else None
     agents: list[Any] = [policy]
     if args.baselines:
@@ -67,6 +79,10 @@ def evaluate_agents(args: argparse.Namespace) -> list[EvaluationReport]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.multi_agent:
+        return run_multi_agent(args)
+    if args.agents is not None:
+        raise UsageError("--agents needs --multi-agent")
     reports = evaluate_agents(args)
     main = reports[0]
     if args.json:
@@ -107,3 +123,43 @@ def _pct(value: float | None) -> str:
 
 def _num(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
+
+
+def run_multi_agent(args: argparse.Namespace) -> int:
+    """``evaluate --multi-agent``: the shared policy and independent A* agents on the same seeded episodes."""
+    agents = 4 if args.agents is None else args.agents
+    if agents < 1 or (args.episodes is not None and args.episodes < 1) or args.max_steps < 1:
+        raise UsageError("--agents, --episodes and --max-steps must be at least 1")
+    if args.faults or args.baselines:
+        raise UsageError("--faults and --baselines do not apply to --multi-agent (the A* baseline is always run)")
+    policy = load_policy(args.policy)
+    start = "fixed" if args.start == "fixed" else "random"
+    try:
+        env = MultiNavigationEnv(args.scenario, agents, start=start, max_steps=args.max_steps, layout=policy.layout.name)
+    except ValueError as error:  # no room for that many Catoms
+        raise UsageError(str(error)) from None
+    n = args.episodes or DEFAULT_EPISODES
+    reports = []
+    with Progress(console=stderr, transient=True, disable=n < 20) as progress:
+        for agent in (SharedPolicyAgent(policy), IndependentAStarAgents()):
+            task = progress.add_task(f"evaluating {agent.name}", total=n)
+            reports.append(evaluate_multi(agent, env, n, args.seed, lambda k, task=task: progress.update(task, completed=k)))
+    shared, baseline = reports
+    if args.json:
+        print_json({**shared.to_json(), "baseline": baseline.to_json()})
+        return 0
+    rows = [
+        (
+            f"{args.policy} (shared)" if r is shared else "independent A*",
+            r.episodes,
+            _pct(r.success_rate),
+            _pct(r.all_arrived),
+            _num(r.makespan),
+            _num(r.sum_of_motions),
+            _num(r.conflicts),
+        )
+        for r in reports
+    ]
+    columns = ["agent", "episodes", "success", "all arrived", "makespan", "motions", "conflicts"]
+    stdout.print(table(f"{agents} Catoms at once on {args.scenario}", columns, rows))
+    return 0

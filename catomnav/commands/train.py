@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from ..console import UsageError, stdout, table
+from ..sim.multi_navigation_env import MultiNavigationEnv, MultiRewardConfig
 from ..sim.observation import LAYOUTS
 
 
@@ -37,6 +39,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         " DIR/policy.npz (the numpy firmware form), DIR/training.json and DIR/learning_curve.png.",
     )
     add_training_arguments(p, 200_000)
+    p.add_argument(
+        "--multi-agent",
+        action="store_true",
+        help="PettingZoo form: one policy shared by --agents Catoms navigating at once (--steps counts agent-steps)",
+    )
+    p.add_argument("--agents", type=int, metavar="N", help="Catoms navigating at once, with --multi-agent (default: 4)")
+    p.add_argument(
+        "--conflict-penalty",
+        type=float,
+        metavar="C",
+        help="cost of a motion lost to another Catom, with --multi-agent (default: 0.5)",
+    )
     p.set_defaults(run=run)
 
 
@@ -89,9 +103,51 @@ def report(result, out: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.multi_agent:
+        return run_multi_agent(args)
+    if args.agents is not None or args.conflict_penalty is not None:
+        raise UsageError("--agents and --conflict-penalty need --multi-agent")
     training = training_modules()
     config = config_from(args)
     out = Path(args.out)
     result = training.learn(config, out, progress_bar=not args.no_progress, log=lambda line: stdout.print(line))
     report(result, out)
     return 0
+
+
+def run_multi_agent(args: argparse.Namespace) -> int:
+    """``train --multi-agent``: MaskablePPO on every agent's transitions, one shared policy."""
+    training_modules()
+    from ..policies.multi_agent import learn_multi_agent
+
+    agents = 4 if args.agents is None else args.agents
+    config = config_from(args)
+    if args.conflict_penalty is not None:
+        config = replace(config, reward=MultiRewardConfig(**asdict(config.reward), conflict_penalty=args.conflict_penalty))
+    check_room(args.scenario, agents)
+    out = Path(args.out)
+    result = learn_multi_agent(config, agents, out, progress_bar=not args.no_progress, log=lambda line: stdout.print(line))
+    final = result.final
+    rows = [
+        ("agents", final.agents),
+        ("success rate", f"{final.success_rate:.0%}"),
+        ("all agents arrived", f"{final.all_arrived:.0%} of {final.episodes} episodes"),
+        ("makespan", "-" if final.makespan is None else f"{final.makespan:.1f} steps"),
+        ("motions per episode", f"{final.sum_of_motions:.1f}"),
+        ("conflicts per episode", f"{final.conflicts:.1f}"),
+        ("wall time", f"{result.wall_s:.1f} s"),
+        ("time in the environment", f"{result.env_s:.1f} s ({result.env_s / result.wall_s:.0%})"),
+        ("exported policy", f"{out / 'policy.npz'} ({result.policy_bytes:,} bytes)"),
+    ]
+    stdout.print(table("multi-agent training result", ["", "value"], rows))
+    return 0
+
+
+def check_room(scenario: str, agents: int) -> None:
+    """A usage error, before any work, if the scenario cannot hold that many navigating Catoms."""
+    if agents < 1:
+        raise UsageError("--agents must be at least 1")
+    try:
+        MultiNavigationEnv(scenario, agents)
+    except ValueError as error:
+        raise UsageError(str(error)) from None

@@ -138,7 +138,7 @@ def test_numpy_ints_encode_like_ints() -> None:
 @pytest.mark.parametrize(
     ("change", "reason"),
     [
-        ({0: 2}, DropReason.BAD_VERSION),
+        ({0: PROTOCOL_VERSION + 1}, DropReason.BAD_VERSION),
         ({0: True}, DropReason.BAD_VERSION),
         ({1: 99}, DropReason.UNKNOWN_KIND),
         ({1: "NeighbourReply"}, DropReason.UNKNOWN_KIND),

@@ -1,0 +1,101 @@
+"""``catomnav fault-curves``: success against the number and kind of faults, for policies and A* baselines."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from rich.progress import Progress
+
+from ..console import UsageError, stderr, stdout, table, write_json
+from ..policies.evaluation import BlindAStarAgent, OracleAStarAgent, PolicyAgent, evaluate
+from ..policies.numpy_policy import load_policy
+from ..sim.fault_model import FAULT_KINDS, PROTOCOLS, FaultModel
+from ..sim.navigation_env import NavigationEnv
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of integers") from None
+    if any(v < 0 for v in values):
+        raise argparse.ArgumentTypeError("fault counts must be >= 0")
+    return values
+
+
+def _kinds(text: str) -> list[str]:
+    kinds = text.split(",")
+    unknown = [k for k in kinds if k not in FAULT_KINDS]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown fault kind(s) {', '.join(unknown)}; known: {', '.join(FAULT_KINDS)}")
+    return kinds
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "fault-curves",
+        help="success rate against the number of faults of each kind, for policies and the A* baselines (JSON + PNG)",
+        description="For every fault kind and count, evaluate each policy, blind A* (planned without the faults) and"
+        " oracle A* (knows them) on the same episodes: faults are drawn on the path the first policy takes without"
+        " faults. Writes DIR/fault_curves.json and DIR/fault_curves.png.",
+    )
+    p.add_argument("--scenario", default="paper-3mm", help="scenario (default: paper-3mm)")
+    p.add_argument("--policy", action="append", metavar="PATH", help="policy (repeatable; default: the shipped default)")
+    p.add_argument("--faults", type=_int_list, default=[0, 1, 2, 3], help="fault counts (default: 0,1,2,3)")
+    p.add_argument("--kinds", type=_kinds, default=list(FAULT_KINDS), help="fault kinds (default: connector,cell,module)")
+    p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="where faults go (default: on-path)")
+    p.add_argument("--episodes", type=int, default=1000, help="episodes per point (default: 1,000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fault draws (default: 0)")
+    p.add_argument("--out", required=True, metavar="DIR", help="directory for fault_curves.json and .png")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.episodes < 1:
+        raise UsageError("--episodes must be at least 1")
+    paths = args.policy or ["default"]
+    policies = [PolicyAgent(load_policy(p), name=p) for p in paths]
+    env = NavigationEnv(args.scenario, layout=policies[0].policy.layout.name)
+    agents: list[Any] = [*policies, BlindAStarAgent(), OracleAStarAgent()]
+    rows: list[dict[str, Any]] = []
+    points = len(args.kinds) * len(args.faults) * len(agents)
+    with Progress(console=stderr, transient=True) as progress:
+        task = progress.add_task("fault curves", total=points)
+        for kind in args.kinds:
+            for count in args.faults:
+                faults = FaultModel(count, kind, args.protocol) if count else None
+                for agent in agents:
+                    report = evaluate(agent, env, args.episodes if count else None, args.seed, faults, path_agent=policies[0])
+                    rows.append(
+                        {
+                            "agent": agent.name,
+                            "kind": kind,
+                            "faults": count,
+                            "episodes": report.episodes,
+                            "success_rate": report.success_rate,
+                            "mean_length": report.mean_length,
+                            "unreachable": report.unreachable,
+                        }
+                    )
+                    progress.advance(task)
+    out = Path(args.out)
+    data = {"scenario": args.scenario, "protocol": args.protocol, "seed": args.seed, "rows": rows}
+    write_json(out / "fault_curves.json", data)
+    from ..plots import plot_fault_curves
+
+    plot_fault_curves(rows, out / "fault_curves.png", title=f"{args.scenario}, faults {args.protocol}")
+    shown = [
+        (
+            r["agent"],
+            r["kind"],
+            r["faults"],
+            f"{r['success_rate']:.1%}" if r["success_rate"] is not None else "-",
+            r["unreachable"],
+        )
+        for r in rows
+    ]
+    stdout.print(table("success against faults", ["agent", "kind", "faults", "success", "unreachable"], shown))
+    stdout.print(f"wrote {out / 'fault_curves.json'} and {out / 'fault_curves.png'}")
+    return 0

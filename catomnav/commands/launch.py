@@ -1,0 +1,134 @@
+"""``catomnav launch``: a distributed run, one firmware actor per Catom, every message counted."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from types import FrameType
+
+from ..console import EXIT_FAILED, EXIT_OK, EXIT_RUNTIME, UsageError, cell_argument, cell_key, error_line, print_json, table
+from ..console import stderr as err_console
+from ..console import stdout as out_console
+from ..launch import TRANSPORTS, LaunchConfig, Launcher, LaunchError, LaunchResult
+from ..policies.numpy_policy import PolicyFileError
+from ..sim.fault_model import FAULT_KINDS, PROTOCOLS
+from ..sim.observation import LayoutMismatchError
+
+
+def processes_argument(text: str) -> int | None:
+    """``per-catom`` (None) or a positive number of processes."""
+    if text == "per-catom":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is neither 'per-catom' nor a number of processes") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError("the number of processes must be at least 1")
+    return value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "launch",
+        help="run the navigation task distributed: one firmware actor per Catom, over Zenoh or in memory",
+        description="Start the world authority and every Catom's firmware (one OS process per Catom by default,"
+        " over Zenoh on 127.0.0.1), let the mobile Catom navigate to the goal with the numpy policy, knowing the"
+        " world only through messages, then shut everything down and report the path and the messages sent."
+        " The goal and faults are drawn as the training environment's reset(seed) draws them; the same seed gives"
+        " the same path and the same message counts on both transports.",
+    )
+    p.add_argument("--scenario", default="paper-3mm", help="scenario (default: paper-3mm); see `catomnav scenario list`")
+    p.add_argument("--goal", type=cell_argument, metavar="x,y,z", help="goal cell (default: drawn from the scenario's goals)")
+    p.add_argument("--policy", default="default", help="policy.npz, a training run directory, or 'default' (shipped)")
+    p.add_argument("--transport", choices=TRANSPORTS, default="zenoh", help="zenoh (default) or memory (in-process)")
+    p.add_argument(
+        "--processes",
+        type=processes_argument,
+        metavar="per-catom|N",
+        help="Zenoh only: one process per Catom (default), or N processes hosting several Catoms each",
+    )
+    p.add_argument("--faults", type=int, default=0, metavar="K", help="faults drawn for the run (default: 0)")
+    p.add_argument("--kind", choices=FAULT_KINDS, default="connector", help="fault kind (default: connector)")
+    p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="faults on the A* path (default) or anywhere")
+    p.add_argument("--seed", type=int, default=0, help="seed of the goal and fault draws (default: 0)")
+    p.add_argument("--max-steps", type=int, default=50, help="motion attempts allowed (default: 50)")
+    p.add_argument("--timeout", type=float, default=120.0, metavar="S", help="seconds allowed for the run (default: 120)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(run=run)
+
+
+def config_of(args: argparse.Namespace) -> LaunchConfig:
+    if args.processes is not None and args.transport == "memory":
+        raise UsageError("--processes goes with --transport zenoh; in memory every Catom runs in this process")
+    if args.timeout <= 0:
+        raise UsageError("--timeout must be positive")
+    try:
+        return LaunchConfig(
+            scenario=args.scenario,
+            goal=args.goal,
+            policy=args.policy,
+            transport=args.transport,
+            processes=args.processes,
+            faults=args.faults,
+            kind=args.kind,
+            protocol=args.protocol,
+            seed=args.seed,
+            max_steps=args.max_steps,
+            timeout=args.timeout,
+        )
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt  # the launcher's clean-up runs, as on Ctrl-C
+
+
+def run(args: argparse.Namespace) -> int:
+    launcher = Launcher(config_of(args))
+    try:
+        launcher.prepare()
+    except (PolicyFileError, LayoutMismatchError, ValueError) as error:  # ValueError: a goal the episode cannot have
+        raise UsageError(str(error)) from None
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
+    try:
+        with err_console.status("launching") as status:
+            launcher.status = status.update
+            result = launcher.run()
+    except LaunchError as error:
+        error_line("launch", str(error))
+        return EXIT_RUNTIME
+    if args.json:
+        print_json(result.to_json())
+    else:
+        print_table(result)
+    return EXIT_OK if result.success else EXIT_FAILED
+
+
+def print_table(result: LaunchResult) -> None:
+    data = result.to_json()
+    messages = data["messages"]
+    decision = data["decision_ms"]
+    rows = [
+        ("scenario", result.scenario),
+        ("transport", f"{result.transport}, {result.processes} process(es)"),
+        ("goal", cell_key(result.goal)),
+        ("success", f"{result.success} ({result.reason})"),
+        ("motions", result.motions),
+        ("attempts / denied", f"{result.steps} / {sum(result.denied.values())}"),
+        ("faults", ", ".join(result.faults) or "none"),
+        ("departed", ", ".join(map(str, result.departed)) or "none"),
+        ("messages", messages["total"]),
+        ("  module to module", messages["module_to_module"]),
+        ("  world", messages["world"]),
+        *((f"    {kind}", n) for kind, n in messages["by_kind"].items()),
+        ("bytes", messages["bytes"]),
+        ("start-up (s)", f"{result.startup_s:.2f}"),
+        ("decision (ms, mean / max)", f"{decision['mean']} / {decision['max']}" if decision["count"] else None),
+        ("wall time (s)", f"{result.wall_s:.2f}"),
+    ]
+    out_console.print(table(f"launch {result.scenario}", ["", "value"], rows))
+    out_console.print("path: " + " > ".join(cell_key(c) for c in result.path))

@@ -1,0 +1,226 @@
+"""The firmware of one 3D Catom: event handlers in the manner of a VisibleSim BlockCode.
+
+A Catom knows the world only through messages. From the world authority it learns what its body
+tells it (``NeighbourChanged``: its cell, which connectors touch a module and who is behind each;
+``RunControl`` START: the lattice size, its broken connectors, and a goal if it is to move), and
+the fate of its motion requests. Everything else comes from its neighbours:
+
+* every Catom answers a ``NeighbourQuery`` with its cell, its contacts and its broken connectors;
+* the mobile Catom, before each decision at a new cell, queries every module it touches, builds
+  its :class:`~catomnav.sim.local_view.LocalView` from the replies exactly as ``view_in`` builds it
+  from the world, lets its :class:`~catomnav.modules.navigator.Navigator` pick a motion and asks
+  the world for it; after a denial it decides again on the same view; it sends STOP to the world
+  at the goal, at the step limit, or when no choice is left.
+
+Silent neighbours: the mover waits only for the neighbours its transport reports alive (a dead
+module runs no firmware; a killed process drops its liveliness token), stops waiting for one that
+goes away meanwhile (``on_departed``), and gives up on the rest after ``reply_timeout`` (``on_tick``).
+The same class runs on every transport; nothing here imports torch.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from ..messaging import (
+    WORLD_ID,
+    Hello,
+    Message,
+    MotionDeny,
+    MotionDone,
+    MotionRequest,
+    NeighbourChanged,
+    NeighbourQuery,
+    NeighbourReply,
+    Role,
+    RunCommand,
+    RunControl,
+    Transport,
+)
+from ..sim.lattice import N_DIRECTIONS, Cell, Grid, direction_to
+from ..sim.local_view import LocalView, NeighbourReport
+from .navigator import Navigator, Policy
+
+REPLY_TIMEOUT_S = 5.0  # a live neighbour that has not answered by then is taken as silent
+Clock = Callable[[], float]
+
+
+class Catom:
+    """Node ``node_id`` of ``transport``: handlers ``startup``, ``on_message``, ``on_departed``, ``on_tick``.
+
+    ``clock`` gives seconds for reply timeouts (monotonic, or virtual on the in-memory transport);
+    ``decision_times`` collects, per decision, the wall-clock seconds from the event that called for
+    it (start, motion done, denial) to the motion request.
+    """
+
+    def __init__(
+        self, transport: Transport, node_id: int, policy: Policy, clock: Clock, reply_timeout: float = REPLY_TIMEOUT_S
+    ) -> None:
+        self.policy = policy
+        self.clock = clock
+        self.reply_timeout = reply_timeout
+        self.cell: Cell | None = None
+        self.contacts = 0
+        self.neighbours: dict[int, int] = {}  # connector direction -> module id
+        self.broken = 0
+        self.grid: Grid | None = None
+        self.navigator: Navigator | None = None
+        self.shut_down = False
+        self.decision_times: list[float] = []
+        self._seq = 0  # of queries and of motion requests
+        self._requested: Cell | None = None
+        self._view: LocalView | None = None
+        self._querying = False
+        self._awaiting: set[int] = set()
+        self._reports: dict[int, NeighbourReport] = {}
+        self._deadline = 0.0
+        self._decision_began = 0.0
+        self._handlers: dict[type[Message], Callable] = {
+            NeighbourQuery: self.on_neighbour_query,
+            NeighbourReply: self.on_neighbour_reply,
+            NeighbourChanged: self.on_neighbour_changed,
+            RunControl: self.on_run_control,
+            MotionDeny: self.on_motion_deny,
+            MotionDone: self.on_motion_done,
+        }
+        self.endpoint = transport.endpoint(node_id, self.on_message)
+
+    @property
+    def node_id(self) -> int:
+        return self.endpoint.node_id
+
+    @property
+    def waiting(self) -> bool:
+        """Waiting for neighbours' replies (so time passing may change what it does)."""
+        return self._querying and not self.shut_down
+
+    def _send(self, msg: Message) -> None:
+        self.endpoint.send(msg)
+
+    # --- events ----------------------------------------------------------------------------
+    def startup(self) -> None:
+        """Up and able to reach every other node: say so to the world."""
+        self._send(Hello(Role.MODULE, **self.endpoint.envelope(WORLD_ID)))
+
+    def on_message(self, msg: Message) -> None:
+        handler = self._handlers.get(type(msg))
+        if handler is not None and not self.shut_down:
+            handler(msg)
+
+    def on_departed(self, node: int) -> None:
+        """Node ``node`` went away: never wait for it; a view that counted on it is out of date."""
+        if self.shut_down:
+            return
+        if node in self.neighbours.values():
+            self._view = None
+        if self._querying and node in self._awaiting:
+            self._awaiting.discard(node)
+            self._maybe_decide()
+
+    def on_tick(self, now: float) -> None:
+        """Time passes: replies still missing after the timeout are taken as silence."""
+        if self.waiting and now >= self._deadline:
+            self._awaiting.clear()
+            self._maybe_decide()
+
+    # --- every Catom -----------------------------------------------------------------------
+    def on_neighbour_changed(self, msg: NeighbourChanged) -> None:
+        if msg.sender != WORLD_ID:
+            return
+        bits = [d for d in range(N_DIRECTIONS) if msg.occupied_mask >> d & 1]
+        if len(bits) != len(msg.neighbours) or {WORLD_ID, self.node_id} & set(msg.neighbours):
+            return  # malformed: one other module per touching connector
+        self.cell = msg.cell
+        self.contacts = msg.occupied_mask
+        self.neighbours = dict(zip(bits, msg.neighbours, strict=True))
+        self._view = None
+        if self._querying:
+            self._query()
+
+    def on_neighbour_query(self, msg: NeighbourQuery) -> None:
+        if self.cell is None:
+            return  # not started: it knows nothing to tell
+        self._send(NeighbourReply(msg.seq, self.cell, self.contacts, self.broken, **self.endpoint.envelope(msg.sender)))
+
+    def on_run_control(self, msg: RunControl) -> None:
+        if msg.sender != WORLD_ID:
+            return
+        if msg.command is RunCommand.SHUTDOWN:
+            self.shut_down = True
+        elif msg.command is RunCommand.START and self.cell is not None and msg.grid is not None and min(msg.grid) > 0:
+            self.grid = Grid(msg.grid)
+            self.broken = msg.broken_mask
+            if msg.goal is not None:
+                self.navigator = Navigator(self.policy, self.cell, msg.goal, msg.max_steps)
+                self._next_decision()
+
+    # --- the mobile Catom ------------------------------------------------------------------
+    def _next_decision(self) -> None:
+        nav = self.navigator
+        if nav is None:
+            return
+        self._decision_began = time.perf_counter()
+        if nav.outcome is not None:
+            self._stop()
+        elif self._view is None:
+            self._query()
+        else:
+            self._decide(self._view)
+
+    def _query(self) -> None:
+        """Ask every touching module about itself; wait for those that can answer."""
+        self._seq += 1
+        self._querying = True
+        self._reports = {}
+        alive = self.endpoint.transport.alive()
+        self._awaiting = {m for m in self.neighbours.values() if m in alive}
+        self._deadline = self.clock() + self.reply_timeout
+        for module in self.neighbours.values():
+            self._send(NeighbourQuery(self._seq, **self.endpoint.envelope(module)))
+        self._maybe_decide()
+
+    def on_neighbour_reply(self, msg: NeighbourReply) -> None:
+        if not self._querying or msg.seq != self._seq or msg.sender not in self._awaiting or self.cell is None:
+            return
+        d = direction_to(self.cell, msg.cell)
+        if d is None or self.neighbours.get(d) != msg.sender:
+            return  # not the module behind that connector
+        self._reports[d] = NeighbourReport(msg.occupied_mask, msg.broken_mask)
+        self._awaiting.discard(msg.sender)
+        self._maybe_decide()
+
+    def _maybe_decide(self) -> None:
+        if self._querying and not self._awaiting:
+            self._querying = False
+            assert self.cell is not None and self.grid is not None
+            self._view = LocalView(self.cell, self.grid, self.contacts, dict(self._reports))
+            self._decide(self._view)
+
+    def _decide(self, view: LocalView) -> None:
+        assert self.navigator is not None
+        motion = self.navigator.decide(view)
+        if motion is None:
+            self._stop()
+            return
+        self._seq += 1
+        self._requested = motion.target
+        self._send(MotionRequest(self._seq, motion.target, motion.pivot, **self.endpoint.envelope(WORLD_ID)))
+        self.decision_times.append(time.perf_counter() - self._decision_began)
+
+    def on_motion_deny(self, msg: MotionDeny) -> None:
+        if self.navigator is None or self._requested is None or msg.sender != WORLD_ID or msg.seq != self._seq:
+            return
+        self.navigator.refused(self._requested)
+        self._next_decision()
+
+    def on_motion_done(self, msg: MotionDone) -> None:
+        if self.navigator is None or msg.sender != WORLD_ID or msg.seq != self._seq:
+            return
+        self._view = None  # its NeighbourChanged came first and gave the new contacts
+        self.navigator.moved(msg.cell)
+        self._next_decision()
+
+    def _stop(self) -> None:
+        self.navigator = None
+        self._send(RunControl(RunCommand.STOP, **self.endpoint.envelope(WORLD_ID)))

@@ -1,0 +1,68 @@
+"""One OS process hosting Catoms on Zenoh: ``python -m catomnav.modules.host --connect HUB --run RUN --ids 1-5 ...``.
+
+Started by the launcher with subprocess (never forked after a Zenoh session exists). On a normal
+end it prints one JSON line, its report (see ``Host.report``), and exits 0; on SIGTERM or SIGINT it
+closes its session and exits; exit code 3 means the run could not go on (see ``runtime.serve``),
+for instance because the launcher is gone: a host never outlives the process that started it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from types import FrameType
+
+from ..messaging.zenoh_transport import DEFAULT_LEASE_MS
+from ..policies.numpy_policy import load_policy
+from .firmware import REPLY_TIMEOUT_S
+from .runtime import EXIT_RUNTIME, parse_ids, serve
+
+ORPHAN_CHECK_S = 0.2
+ORPHAN_GRACE_S = 2.0
+
+
+def _exit_on_signal(signum: int, frame: FrameType | None) -> None:
+    sys.exit(128 + signum)  # unwinds through the session's ``with``: a process must not exit with it open
+
+
+def _watch_parent(parent: int) -> None:
+    """Never outlive the launcher, even when stuck where signals cannot reach Python (opening a session to a hub
+    that is gone): first ask the main thread to exit cleanly, then leave at once."""
+    while os.getppid() == parent:
+        time.sleep(ORPHAN_CHECK_S)
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(ORPHAN_GRACE_S)
+    os._exit(EXIT_RUNTIME)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m catomnav.modules.host", description=__doc__)
+    parser.add_argument("--connect", required=True, help="the hub's locator, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument("--run", required=True, help="run id")
+    parser.add_argument("--ids", required=True, type=parse_ids, help="Catoms to host, e.g. 1-5,9")
+    parser.add_argument("--expect", default="", type=parse_ids, help="other nodes to see alive before saying Hello")
+    parser.add_argument("--policy", default="default", help="policy file, or 'default'")
+    parser.add_argument("--reply-timeout", type=float, default=REPLY_TIMEOUT_S, help="seconds to wait for a live neighbour")
+    parser.add_argument("--startup-timeout", type=float, default=60.0, help="seconds to wait for the whole run to be up")
+    parser.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS, help="Zenoh lease: a hung process is gone after it")
+    args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _exit_on_signal)
+    signal.signal(signal.SIGINT, _exit_on_signal)
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="watch-parent").start()
+    policy = load_policy(args.policy)
+    code, report = serve(
+        args.connect, args.run, args.ids, args.expect, policy, args.reply_timeout, args.startup_timeout, args.lease_ms
+    )
+    if report is not None:
+        print(json.dumps(report), flush=True)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,164 @@
+"""Hosting Catom firmware: the Catoms of one process, on one transport, fed their events.
+
+Two hosts share :class:`Host`:
+
+* in process and deterministic, on a ``MemoryTransport`` with a :class:`VirtualClock`: ``settle``
+  delivers until the transport is idle, and only then lets time pass, so that a reply that has not
+  arrived by then is missing (what a timeout would find, without waiting for it);
+* as an OS process on one Zenoh client session: ``serve``, the body of ``python -m
+  catomnav.modules.host``. It waits until it sees every node of the run alive (so that a Catom
+  never takes a live neighbour for a silent one), says Hello, and runs until all its Catoms are
+  shut down or the world (the launcher) goes away.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import time
+from collections.abc import Collection, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..messaging import WORLD_ID, MemoryTransport, Transport
+from .firmware import REPLY_TIMEOUT_S, Catom, Clock
+from .navigator import Policy
+
+TICK_S = 0.2  # longest a process host waits for a message before it looks at the time (timeouts are seconds)
+
+EXIT_OK = 0
+EXIT_RUNTIME = 3  # the run could not go on: start-up timed out, the world (or the launcher) went away
+
+
+class Host:
+    """The Catoms ``ids`` of this process on ``transport``, all holding ``policy``."""
+
+    def __init__(
+        self,
+        transport: Transport,
+        ids: Iterable[int],
+        policy: Policy,
+        clock: Clock,
+        reply_timeout: float = REPLY_TIMEOUT_S,
+    ) -> None:
+        self.transport = transport
+        self.reply_timeout = reply_timeout
+        self.catoms = [Catom(transport, node, policy, clock, reply_timeout) for node in sorted(ids)]
+
+    def startup(self) -> None:
+        for catom in self.catoms:
+            catom.startup()
+
+    def on_departed(self, node: int) -> None:
+        for catom in self.catoms:
+            catom.on_departed(node)
+
+    def tick(self, now: float) -> None:
+        for catom in self.catoms:
+            catom.on_tick(now)
+
+    @property
+    def waiting(self) -> bool:
+        return any(catom.waiting for catom in self.catoms)
+
+    @property
+    def finished(self) -> bool:
+        """Every Catom here was told to shut down."""
+        return all(catom.shut_down for catom in self.catoms)
+
+    def report(self) -> dict[str, Any]:
+        """What the launcher sums over processes: counts of what was sent from here, and decision times."""
+        return {
+            "pid": os.getpid(),
+            "ids": [catom.node_id for catom in self.catoms],
+            "counter": self.transport.counter.snapshot(),
+            "decision_s": [t for catom in self.catoms for t in catom.decision_times],
+            "memory_kb": memory_kb(),
+        }
+
+
+@dataclass
+class VirtualClock:
+    """Time on the in-memory transport: it only passes when nothing else can happen."""
+
+    now: float = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def settle(transport: MemoryTransport, host: Host, clock: VirtualClock) -> int:
+    """Deliver until idle; while Catoms still wait for replies, let their timeout pass. Returns messages delivered."""
+    delivered = transport.run_until_idle()
+    while host.waiting:
+        clock.now += host.reply_timeout
+        host.tick(clock.now)
+        delivered += transport.run_until_idle()
+    return delivered
+
+
+def serve(
+    connect: str,
+    run: str,
+    ids: Collection[int],
+    expect: Collection[int],
+    policy: Policy,
+    reply_timeout: float,
+    startup_timeout: float,
+    lease_ms: int,
+) -> tuple[int, dict[str, Any] | None]:
+    """Host ``ids`` on a Zenoh session to the hub ``connect`` until shut down; returns (exit code, report).
+
+    ``lease_ms`` is the session's lease; ``startup_timeout`` bounds the wait for the whole run to be up.
+    The world going away ends it, unless the world's token comes back within two leases (a token
+    is lost for a moment when a session has to reconnect).
+    """
+    from ..messaging.zenoh_transport import ZenohTransport  # the in-memory host does not load Zenoh
+
+    with ZenohTransport(run, connect=connect, lease_ms=lease_ms) as transport:
+        host = Host(transport, ids, policy, time.monotonic, reply_timeout)
+        if not transport.wait_alive({WORLD_ID, *expect, *ids}, startup_timeout):
+            return EXIT_RUNTIME, None
+        host.startup()
+        while not host.finished:
+            transport.dispatch(TICK_S)
+            while (gone := transport.departed()) is not None:
+                if gone != WORLD_ID:
+                    host.on_departed(gone)
+                elif not transport.wait_alive({WORLD_ID}, 2 * lease_ms / 1000):
+                    return EXIT_RUNTIME, None
+            host.tick(time.monotonic())
+        return EXIT_OK, host.report()
+
+
+def memory_kb() -> dict[str, int]:
+    """This process's resident and proportional set sizes now, and its peak resident size (Linux; KiB)."""
+    out = {"max_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}
+    rollup = Path("/proc/self/smaps_rollup")
+    if rollup.is_file():
+        for line in rollup.read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key in ("Rss", "Pss"):
+                out[key.lower()] = int(value.split()[0])
+    return out
+
+
+def format_ids(ids: Iterable[int]) -> str:
+    """``1-3,7`` for 1, 2, 3, 7: a compact command-line form of many ids."""
+    runs: list[list[int]] = []
+    for node in sorted(set(ids)):
+        if runs and node == runs[-1][1] + 1:
+            runs[-1][1] = node
+        else:
+            runs.append([node, node])
+    return ",".join(str(a) if a == b else f"{a}-{b}" for a, b in runs)
+
+
+def parse_ids(text: str) -> list[int]:
+    """The inverse of ``format_ids``."""
+    out: list[int] = []
+    for part in filter(None, text.split(",")):
+        low, _, high = part.partition("-")
+        out.extend(range(int(low), int(high or low) + 1))
+    return out

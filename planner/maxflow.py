@@ -1,0 +1,786 @@
+"""Meta-module reconfiguration planning: which MMs dismantle, where their units stream, what they build.
+
+Two planners of planners.md, both centralised and deterministic:
+
+* :func:`plan_two_stage` -- G3 (§4): a goal cover per connected goal region (how many units each
+  border MM must receive and how they spread into the empty target positions), then one global
+  flow from the sources to the border MMs. Several units may cross an MM one after the other.
+* :func:`plan_unit_capacity` -- G1 (§2, §7.4): iterations of a unit-node-capacity flow from the
+  leaf sources of a 0/1-weighted BFS tree, so that streams of one iteration never share an MM.
+
+Both use scipy's Edmonds-Karp with nodes numbered "super nodes first, then MMs in lexicographic
+(X, Y, Z) order", which is the neighbour order of the original code's ``std::map`` and makes ties
+deterministic. Flows are then turned into unit moves (:class:`UnitMove`), the MM sequence each
+dismantled unit follows, under three rules: a source leaves only after every unit that crosses it
+has left it (§4.3), a unit crosses a new MM only once it is built, and an MM is filled only after
+every unit that crosses it has left it. Surplus units (the target has fewer MMs than the initial
+structure) fill MMs of the target, as G1 does.
+
+The moves come in a feasible sequential order, found by playing the flow unit by unit; their
+dependencies let an executor run them in parallel: every MM admits units in that order (which
+holds all the rules above and excludes deadlocks), and a source empties ahead of an earlier one
+only if that cannot cut the structure. One guard stays dynamic, for the executor: a unit that
+empties its source starts only if the rest stays connected (:func:`keeps_connected`).
+
+What a plan cannot do is reported in :class:`ReconfigurationPlan` (``unbuilt``, ``unfilled``,
+``stranded``, ``issues``), never raised.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, defaultdict, deque
+from collections.abc import Hashable, Iterable, Mapping, Sequence, Set
+from dataclasses import dataclass, field
+from enum import StrEnum
+from functools import cache
+
+import numpy as np
+from scipy.sparse import csr_array
+from scipy.sparse.csgraph import maximum_flow
+
+from ..sim.scaffold import MM_DIRECTIONS, MMCoord, Scaffold
+from ._graph import find_cycle
+
+SOURCE = "super-source"
+SINK = "super-sink"
+
+MMSetLike = Mapping[MMCoord, bool] | Iterable[MMCoord]
+
+
+@cache
+def mm_neighbours(coord: MMCoord) -> tuple[MMCoord, ...]:
+    """The 6 MM positions adjacent to ``coord``, in lexicographic order."""
+    x, y, z = coord
+    return tuple(sorted((x + dx, y + dy, z + dz) for dx, dy, dz in MM_DIRECTIONS.values()))
+
+
+def edmonds_karp(
+    capacity: Mapping[tuple[Hashable, Hashable], int], order: Sequence[Hashable], source: Hashable, sink: Hashable
+) -> tuple[int, dict[tuple[Hashable, Hashable], int]]:
+    """Maximum flow by Edmonds-Karp; the breadth-first search scans neighbours in ``order``.
+
+    Returns the flow value and the positive net flow of each edge (opposite flows cancel out).
+    """
+    index = {node: k for k, node in enumerate(order)}
+    edges = [(index[u], index[v], c) for (u, v), c in capacity.items() if c > 0]
+    n = len(order)
+    rows, cols, data = (np.array(column, dtype=np.int32) for column in zip(*edges, strict=True)) if edges else ([], [], [])
+    graph = csr_array((data, (rows, cols)), shape=(n, n), dtype=np.int32)
+    result = maximum_flow(graph, index[source], index[sink], method="edmonds_karp")
+    flow = result.flow.tocoo()
+    positive = {(order[i], order[j]): int(f) for i, j, f in zip(flow.row, flow.col, flow.data, strict=True) if f > 0}
+    return int(result.flow_value), positive
+
+
+def cancel_cycles(flow: Mapping[tuple[MMCoord, MMCoord], int]) -> dict[tuple[MMCoord, MMCoord], int]:
+    """The same flow without circulations: units can only follow a flow that has no directed cycle."""
+    remaining = {edge: f for edge, f in flow.items() if f > 0}
+    while True:
+        successors: dict[MMCoord, list[MMCoord]] = defaultdict(list)
+        for u, v in sorted(remaining):
+            successors[u].append(v)
+        cycle = find_cycle(successors)
+        if cycle is None:
+            return remaining
+        edges = list(zip(cycle, cycle[1:], strict=False))
+        delta = min(remaining[e] for e in edges)
+        for e in edges:
+            remaining[e] -= delta
+            if not remaining[e]:
+                del remaining[e]
+
+
+def is_connected(structure: Set[MMCoord]) -> bool:
+    """Whether the MMs of ``structure`` form one 6-connected piece (an empty set counts as connected)."""
+    if not structure:
+        return True
+    start = min(structure)
+    seen = {start}
+    queue = deque([start])
+    while queue:
+        for n in mm_neighbours(queue.popleft()):
+            if n in structure and n not in seen:
+                seen.add(n)
+                queue.append(n)
+    return len(seen) == len(structure)
+
+
+def cut_mms(structure: Set[MMCoord]) -> set[MMCoord]:
+    """The MMs whose removal alone would split ``structure`` (articulation points, iterative Tarjan)."""
+    cuts: set[MMCoord] = set()
+    order: dict[MMCoord, int] = {}
+    low: dict[MMCoord, int] = {}
+    for root in sorted(structure):
+        if root in order:
+            continue
+        order[root] = low[root] = len(order)
+        children = 0
+        stack = [(root, iter(mm_neighbours(root)))]
+        while stack:
+            u, it = stack[-1]
+            v = next((n for n in it if n in structure), None)
+            if v is None:
+                stack.pop()
+                if stack:
+                    parent = stack[-1][0]
+                    low[parent] = min(low[parent], low[u])
+                    if parent != root and low[u] >= order[parent]:
+                        cuts.add(parent)
+            elif v not in order:
+                order[v] = low[v] = len(order)
+                children += u == root
+                stack.append((v, iter(mm_neighbours(v))))
+            else:
+                low[u] = min(low[u], order[v])
+        if children > 1:
+            cuts.add(root)
+    return cuts
+
+
+def keeps_connected(structure: Set[MMCoord], leaving: MMCoord) -> bool:
+    """Whether ``structure`` stays connected once ``leaving`` is gone: the guard before a source empties."""
+    return is_connected(structure - {leaving})
+
+
+# --- stage A: goal cover ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GoalCover:
+    """Stage A (§4.1) for one connected goal region: border MMs plus the empty target positions they reach."""
+
+    border: tuple[MMCoord, ...]
+    positions: tuple[MMCoord, ...]
+    entry_capacity: int  # e = max(1, ceil((N - B) / B))
+    entry_flow: dict[MMCoord, int]  # units each border MM must receive
+    flow: dict[tuple[MMCoord, MMCoord], int]  # units over each goal edge, circulation-free
+
+
+def goal_cover(border: Iterable[MMCoord], positions: Iterable[MMCoord]) -> list[GoalCover]:
+    """Solve the goal cover of every region reached from ``border`` through border MMs and ``positions``.
+
+    Every border MM of a region solves the same problem in the original, so one solve per region.
+    """
+    borders, empties = set(border), set(positions)
+    nodes = borders | empties
+    covers: list[GoalCover] = []
+    seen: set[MMCoord] = set()
+    for start in sorted(borders):
+        if start in seen:
+            continue
+        region = {start}
+        queue = deque([start])
+        while queue:
+            for n in mm_neighbours(queue.popleft()):
+                if n in nodes and n not in region:
+                    region.add(n)
+                    queue.append(n)
+        seen |= region
+        n_nodes, n_border = len(region), len(region & borders)
+        e = max(1, math.ceil((n_nodes - n_border) / n_border))
+        capacity: dict[tuple[Hashable, Hashable], int] = {}
+        for m in sorted(region):
+            capacity[(SOURCE, m) if m in borders else (m, SINK)] = e if m in borders else 1
+            capacity.update({(m, n): n_nodes for n in mm_neighbours(m) if n in region})
+        _, flow = edmonds_karp(capacity, [SINK, SOURCE, *sorted(region)], SOURCE, SINK)
+        in_region = sorted(region & borders)
+        covers.append(
+            GoalCover(
+                tuple(in_region),
+                tuple(sorted(region - borders)),
+                e,
+                {b: flow.get((SOURCE, b), 0) for b in in_region},
+                cancel_cycles({(u, v): f for (u, v), f in flow.items() if u != SOURCE and v != SINK}),  # type: ignore[misc]
+            )
+        )
+    return covers
+
+
+# --- stage B: global flow -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GlobalFlow:
+    """Stage B (§4.2): units from the sources to the border MMs through the existing structure."""
+
+    value: int
+    source_flow: dict[MMCoord, int]  # units leaving each source
+    sink_flow: dict[MMCoord, int]  # units each border MM receives
+    flow: dict[tuple[MMCoord, MMCoord], int]  # units over each MM edge, circulation-free
+
+
+def global_flow(
+    structure: Set[MMCoord],
+    supply: Mapping[MMCoord, int],
+    entry_flow: Mapping[MMCoord, int],
+    closed: Set[MMCoord] = frozenset(),
+) -> GlobalFlow:
+    """The global flow with the capacities of §4.2 (n = number of MMs).
+
+    s* -> source: its units; source -> any adjacent MM: n; between MMs that are neither source nor
+    border: n both ways; any MM -> adjacent border MM: n; border -> t*: its entry flow. ``closed``
+    MMs (filled pores) are never entered.
+    """
+    n = len(structure)
+    border = set(entry_flow)
+    plain = structure - set(supply) - border
+    capacity: dict[tuple[Hashable, Hashable], int] = {(SOURCE, s): k for s, k in supply.items()}
+    for u in sorted(structure):
+        sends = u in supply or u not in closed
+        for v in mm_neighbours(u):
+            if not sends or v not in structure or v in closed:
+                continue
+            if u in supply or v in border or (u in plain and v in plain):
+                capacity[(u, v)] = n
+    capacity.update({(b, SINK): k for b, k in entry_flow.items()})
+    value, flow = edmonds_karp(capacity, [SINK, SOURCE, *sorted(structure)], SOURCE, SINK)
+    return GlobalFlow(
+        value,
+        {s: flow.get((SOURCE, s), 0) for s in sorted(supply)},
+        {b: flow.get((b, SINK), 0) for b in sorted(border)},
+        cancel_cycles({(u, v): f for (u, v), f in flow.items() if u != SOURCE and v != SINK}),  # type: ignore[misc]
+    )
+
+
+# --- plans --------------------------------------------------------------------------------------------
+
+
+class MoveKind(StrEnum):
+    BUILD = "build"  # the last MM of the path is an empty target position that the unit builds
+    FILL = "fill"  # the last MM of the path is an existing MM whose pore the unit fills
+
+
+@dataclass(frozen=True)
+class Dependency:
+    """Move ``move`` must have left MM ``left`` -- or, with ``left=None``, be done -- before this move
+    enters MM ``before`` (with ``before=None``: before this move starts)."""
+
+    move: int
+    left: MMCoord | None = None
+    before: MMCoord | None = None
+
+
+@dataclass(frozen=True)
+class UnitMove:
+    """One unit (10 Catoms) leaving ``path[0]``, crossing ``path[1:-1]`` and ending as ``path[-1]``.
+
+    ``path[-2]`` runs the Build (or Fill) of ``path[-1]``; with a path of two MMs the source fills
+    its neighbour directly. ``empties_source`` is False for the first of the two units of a filled
+    source (its filling leaves, its frame stays until the second unit).
+    """
+
+    index: int
+    kind: MoveKind
+    path: tuple[MMCoord, ...]
+    after: tuple[Dependency, ...] = ()
+    iteration: int = 0  # planning round (two-stage) or iteration (unit capacity)
+    empties_source: bool = True
+
+    @property
+    def source(self) -> MMCoord:
+        return self.path[0]
+
+    @property
+    def target(self) -> MMCoord:
+        return self.path[-1]
+
+    @property
+    def destination(self) -> MMCoord:
+        """The MM that runs the Build or Fill."""
+        return self.path[-2]
+
+
+Row = tuple[tuple[MMCoord, int], ...]
+
+
+@dataclass(frozen=True)
+class ReconfigurationPlan:
+    """A plan for turning ``initial`` into ``target``; ``moves`` are in a feasible sequential order."""
+
+    method: str  # "two-stage" or "unit-capacity"
+    initial: dict[MMCoord, bool]
+    target: dict[MMCoord, bool]
+    sources: tuple[MMCoord, ...]  # initial MMs not in the target
+    border: tuple[MMCoord, ...]  # initial MMs of the target next to an empty target position
+    entry_flow: dict[MMCoord, int]  # two-stage: first-round goal-cover entry flow of each border MM
+    round_flows: tuple[int, ...]  # global flow value per round (two-stage) / per iteration (unit capacity)
+    moves: tuple[UnitMove, ...]
+    final: dict[MMCoord, bool]  # the shape after all moves ({MM: filled}); surplus fills show here
+    unbuilt: tuple[MMCoord, ...] = ()  # target positions that no unit builds
+    unfilled: tuple[MMCoord, ...] = ()  # target MMs marked filled that no unit fills
+    stranded: tuple[MMCoord, ...] = ()  # sources still standing at the end
+    issues: tuple[str, ...] = ()
+    rows: dict[MMCoord, Row] = field(init=False)
+
+    def __post_init__(self) -> None:
+        count: Counter[tuple[MMCoord, MMCoord]] = Counter()
+        for move in self.moves:
+            count.update(zip(move.path, move.path[1:], strict=False))
+        rows: dict[MMCoord, list[tuple[MMCoord, int]]] = defaultdict(list)
+        for (u, v), k in sorted(count.items()):
+            rows[u].append((v, k))
+        object.__setattr__(self, "rows", {u: tuple(row) for u, row in rows.items()})
+
+    @property
+    def flow_value(self) -> int:
+        """Two-stage: the first round's global flow value (§4.2); unit capacity: units moved in all."""
+        return self.round_flows[0] if self.method == "two-stage" and self.round_flows else len(self.moves)
+
+    @property
+    def complete(self) -> bool:
+        return not (self.unbuilt or self.unfilled or self.stranded or self.issues)
+
+    @property
+    def destinations(self) -> tuple[MMCoord, ...]:
+        """MMs that run a Build or Fill."""
+        return tuple(sorted({m.destination for m in self.moves}))
+
+    @property
+    def iterations(self) -> tuple[tuple[UnitMove, ...], ...]:
+        """Moves grouped by round/iteration."""
+        groups: dict[int, list[UnitMove]] = defaultdict(list)
+        for move in self.moves:
+            groups[move.iteration].append(move)
+        return tuple(tuple(groups[k]) for k in sorted(groups))
+
+    def sequences(self) -> dict[MMCoord, tuple[tuple[MMCoord, ...], ...]]:
+        """Per source MM, the MM sequence of each of its units (what every Catom of that unit follows)."""
+        out: dict[MMCoord, list[tuple[MMCoord, ...]]] = defaultdict(list)
+        for move in self.moves:
+            out[move.source].append(move.path)
+        return {s: tuple(paths) for s, paths in sorted(out.items())}
+
+    def catom_moves(self, scaffold: Scaffold) -> dict[int, int]:
+        """Module id -> index of the move that carries it, for every Catom of a source of ``scaffold``.
+
+        ``scaffold`` is the initial structure (module ids as in :meth:`Scaffold.world`). The frame
+        Catoms go with the move that empties their MM; a filled source's filling goes first.
+        """
+        if set(scaffold.meta_modules) != set(self.initial):
+            raise ValueError("the scaffold is not the plan's initial structure")
+        world = scaffold.world()
+        out: dict[int, int] = {}
+        for move in self.moves:
+            mm = scaffold.meta_modules[move.source]
+            cells = mm.frame_cells if move.empties_source else mm.filling_cells
+            out.update({world.module_at(c): move.index for c in cells})  # type: ignore[misc]
+        return out
+
+
+def _as_map(mms: MMSetLike) -> dict[MMCoord, bool]:
+    items = mms.items() if isinstance(mms, Mapping) else ((m, False) for m in mms)
+    return {(int(c[0]), int(c[1]), int(c[2])): bool(f) for c, f in sorted(items)}
+
+
+@dataclass
+class _State:
+    """The structure as planned moves change it, in planning order."""
+
+    target: dict[MMCoord, bool]
+    present: set[MMCoord]
+    filled: set[MMCoord]
+    supply: dict[MMCoord, int]  # units still to leave each source
+    drafts: list[tuple[MoveKind, tuple[MMCoord, ...], int, bool]] = field(default_factory=list)
+    issues: list[str] = field(default_factory=list)
+
+    @classmethod
+    def start(cls, initial: dict[MMCoord, bool], target: dict[MMCoord, bool]) -> _State:
+        state = cls(dict(target), set(initial), {m for m, f in initial.items() if f}, {})
+        for m, f in initial.items():
+            if m not in target:
+                state.supply[m] = 2 if f else 1
+            elif f and not target[m]:
+                state.issues.append(f"MM {m} is filled initially but not in the target: emptying a pore is not planned")
+        if not is_connected(state.present):
+            state.issues.append("the initial structure is not connected")
+        return state
+
+    def is_open(self, m: MMCoord) -> bool:
+        return m in self.present and m not in self.filled
+
+    def sources(self) -> list[MMCoord]:
+        return sorted(s for s, k in self.supply.items() if k > 0)
+
+    def unbuilt(self) -> list[MMCoord]:
+        return sorted(t for t in self.target if t not in self.present)
+
+    def required_fills(self) -> list[MMCoord]:
+        return sorted(t for t, f in self.target.items() if f and t in self.present and t not in self.filled)
+
+    def surplus(self) -> int:
+        """Units beyond what the target still needs (builds, plus fills of target MMs marked filled)."""
+        pending_fills = sum(1 for t, f in self.target.items() if f and t not in self.filled)
+        return sum(self.supply.values()) - len(self.unbuilt()) - pending_fills
+
+    def may_leave(self, source: MMCoord) -> bool:
+        """The next unit of ``source`` may go: it only empties the MM if the rest stays connected."""
+        return self.supply[source] > 1 or keeps_connected(self.present, source)
+
+    def record(self, kind: MoveKind, path: Sequence[MMCoord], iteration: int) -> None:
+        source, last = path[0], path[-1]
+        self.supply[source] -= 1
+        empties = self.supply[source] == 0
+        if empties:
+            self.present.discard(source)
+            self.filled.discard(source)
+        if kind is MoveKind.BUILD:
+            self.present.add(last)
+        else:
+            self.filled.add(last)
+        self.drafts.append((kind, tuple(path), iteration, empties))
+
+
+def _dependencies(
+    initial: Set[MMCoord], drafts: list[tuple[MoveKind, tuple[MMCoord, ...], int, bool]]
+) -> list[tuple[Dependency, ...]]:
+    """Each MM admits units in planning order; a source empties early only where that is harmless.
+
+    The first rule holds every safety rule of the sequential plan at once: a source's own unit
+    comes after the units crossing it, a new MM is crossed only once built, an MM is filled only
+    after the units crossing it; and no move ever waits for a later one, so there is no deadlock.
+    The second: a source that empties later in the plan waits for an earlier one when emptying it
+    first would cut the structure at the earlier one's turn (checked pair by pair).
+    """
+    visit: dict[MMCoord, tuple[int, bool]] = {}  # MM -> (last move through it so far, whether it ended there)
+    out: list[list[Dependency]] = []
+    for j, (_, path, _, _) in enumerate(drafts):
+        after = []
+        for k, m in enumerate(path):
+            if m in visit:
+                i, ended = visit[m]
+                after.append(Dependency(i, None if ended else m, m if k else None))
+            visit[m] = (j, k == len(path) - 1)
+        out.append(after)
+    structure = set(initial)
+    departures = [j for j, draft in enumerate(drafts) if draft[3]]
+    for j, (kind, path, _, empties) in enumerate(drafts):
+        if empties:
+            structure.discard(path[0])
+            cuts = cut_mms(structure)
+            for k in departures:
+                if k > j and drafts[k][1][0] in cuts:
+                    out[k].append(Dependency(j, path[0]))
+        if kind is MoveKind.BUILD:
+            structure.add(path[-1])
+    return [tuple(dict.fromkeys(after)) for after in out]
+
+
+def _finish(
+    method: str,
+    initial: dict[MMCoord, bool],
+    state: _State,
+    border: list[MMCoord],
+    entry_flow: dict[MMCoord, int],
+    round_flows: list[int],
+    barrier: bool,
+) -> ReconfigurationPlan:
+    if barrier:
+        by_iteration: dict[int, list[int]] = defaultdict(list)
+        for j, draft in enumerate(state.drafts):
+            by_iteration[draft[2]].append(j)
+        after = [tuple(Dependency(i) for i in by_iteration.get(d[2] - 1, ())) for d in state.drafts]
+    else:
+        after = _dependencies(initial.keys(), state.drafts)
+    moves = tuple(UnitMove(j, *draft[:2], after[j], *draft[2:]) for j, draft in enumerate(state.drafts))
+    target = state.target
+    if state.surplus() < 0 and not state.sources():
+        state.issues.append(f"{-state.surplus()} more unit(s) needed than the initial structure can give")
+    return ReconfigurationPlan(
+        method,
+        initial,
+        dict(target),
+        tuple(sorted(initial.keys() - target.keys())),
+        tuple(border),
+        entry_flow,
+        tuple(round_flows),
+        moves,
+        {m: m in state.filled for m in sorted(state.present)},
+        tuple(state.unbuilt()),
+        tuple(sorted(t for t, f in target.items() if f and t not in state.filled)),
+        tuple(state.sources()),
+        tuple(state.issues),
+    )
+
+
+def _border(state: _State) -> list[MMCoord]:
+    empty = set(state.unbuilt())
+    return [
+        m
+        for m in sorted(state.present)
+        if m in state.target and state.is_open(m) and any(n in empty for n in mm_neighbours(m))
+    ]
+
+
+class _Walker:
+    """Remaining flow on MM edges, consumed unit by unit along the lexicographically first edge."""
+
+    def __init__(self, flow: Mapping[tuple[MMCoord, MMCoord], int]) -> None:
+        self.remaining: Counter[tuple[MMCoord, MMCoord]] = Counter(flow)
+        self.inflow: Counter[MMCoord] = Counter()
+        self.out: dict[MMCoord, list[MMCoord]] = defaultdict(list)
+        for (u, v), f in sorted(flow.items()):
+            self.inflow[v] += f
+            self.out[u].append(v)
+
+    def step(self, u: MMCoord) -> MMCoord | None:
+        for v in self.out.get(u, ()):
+            if self.remaining[(u, v)] > 0:
+                self.remaining[(u, v)] -= 1
+                self.inflow[v] -= 1
+                return v
+        return None
+
+
+class _ReadyQueue:
+    """Sources whose routed units may go (all crossings done, §4.3), in the order they became ready.
+
+    First come, first planned (ties in lexicographic order): the planning order then interleaves
+    independent streams as a parallel run would, rather than finishing one stream before the next,
+    so the dependencies derived from it constrain a parallel run less.
+    """
+
+    def __init__(self, units: Counter[MMCoord], walker: _Walker) -> None:
+        self.units, self.walker = units, walker
+        self.queue: list[MMCoord] = []
+
+    def pop(self, state: _State) -> MMCoord | None:
+        ready = (s for s, k in sorted(self.units.items()) if k > 0 and self.walker.inflow[s] == 0)
+        self.queue += [s for s in ready if s not in self.queue]
+        for s in self.queue:
+            if state.may_leave(s):
+                self.queue.remove(s)
+                self.units[s] -= 1
+                return s
+        return None
+
+
+def _report_blocked(state: _State, units: Counter[MMCoord], what: str) -> None:
+    blocked = sorted(s for s, k in units.items() if k > 0)
+    if blocked:
+        names = ", ".join(map(str, blocked))
+        state.issues.append(f"{what}: no safe order for the units of {names} (leaving would disconnect the structure)")
+
+
+def _build_round(state: _State, iteration: int) -> tuple[int, list[MMCoord], dict[MMCoord, int]]:
+    """One two-stage round: goal cover, global flow, then units in a safe order. Returns (value, border, entry)."""
+    border = _border(state)
+    covers = goal_cover(border, state.unbuilt())
+    entry = {b: k for cover in covers for b, k in cover.entry_flow.items()}
+    supply = {s: state.supply[s] for s in state.sources()}
+    flow = global_flow(state.present, supply, entry, state.filled)
+    unreachable = sorted(set(state.unbuilt()) - {p for cover in covers for p in cover.positions})
+    if unreachable:
+        listed = ", ".join(map(str, unreachable[:5])) + (" ..." if len(unreachable) > 5 else "")
+        state.issues.append(f"round {iteration}: no MM that stays borders the target region of {listed}")
+    if flow.value == 0 and covers:
+        state.issues.append(f"round {iteration}: no source can reach any of the border MMs {', '.join(map(str, border))}")
+    walker = _Walker(flow.flow)
+    goal = _Walker({e: f for cover in covers for e, f in cover.flow.items()})
+    sink = Counter(flow.sink_flow)
+    units = Counter(flow.source_flow)
+    ready = _ReadyQueue(units, walker)
+    while (s := ready.pop(state)) is not None:
+        path = [s]
+        while sink[path[-1]] == 0:
+            nxt = walker.step(path[-1])
+            if nxt is None:
+                state.issues.append(f"round {iteration}: the global flow from {s} ends at {path[-1]}")
+                return flow.value, border, entry
+            path.append(nxt)
+        sink[path[-1]] -= 1
+        while path[-1] in state.present:
+            nxt = goal.step(path[-1])
+            if nxt is None:
+                state.issues.append(f"round {iteration}: the goal cover from {path[-1]} has no edge left for the unit of {s}")
+                return flow.value, border, entry
+            path.append(nxt)
+        state.record(MoveKind.BUILD, path, iteration)
+    _report_blocked(state, units, f"round {iteration}")
+    return flow.value, border, entry
+
+
+def _fill_round(state: _State, iteration: int, candidates: list[MMCoord]) -> int:
+    """Fill ``candidates`` (one unit each) from the remaining sources; units go as deep as the flow goes."""
+    supply = {s: state.supply[s] for s in state.sources()}
+    n = len(state.present)
+    capacity: dict[tuple[Hashable, Hashable], int] = {(SOURCE, s): k for s, k in supply.items()}
+    for u in sorted(state.present):
+        for v in mm_neighbours(u):
+            if state.is_open(v) and (u in supply or (state.is_open(u) and v not in supply)):
+                capacity[(u, v)] = n
+    capacity.update({(x, SINK): 1 for x in candidates})
+    value, raw = edmonds_karp(capacity, [SINK, SOURCE, *sorted(state.present)], SOURCE, SINK)
+    walker = _Walker(cancel_cycles({(u, v): f for (u, v), f in raw.items() if u != SOURCE and v != SINK}))  # type: ignore[misc]
+    units = Counter({s: raw.get((SOURCE, s), 0) for s in supply})
+    sink = Counter({x: raw.get((x, SINK), 0) for x in candidates})
+    ready = _ReadyQueue(units, walker)
+    while (s := ready.pop(state)) is not None:
+        path = [s]
+        while (nxt := walker.step(path[-1])) is not None:
+            path.append(nxt)
+        if sink[path[-1]] == 0:
+            state.issues.append(f"round {iteration}: the fill flow from {s} ends at {path[-1]}, not a fill target")
+            return value
+        sink[path[-1]] -= 1
+        state.record(MoveKind.FILL, path, iteration)
+    _report_blocked(state, units, f"round {iteration} (fill)")
+    return value
+
+
+def _fill_candidates(state: _State) -> list[MMCoord]:
+    """Target MMs marked filled first; when units are left over, any open MM of the target."""
+    required = state.required_fills()
+    if required or state.surplus() <= 0:
+        return required
+    return [m for m in sorted(state.present) if m in state.target and state.is_open(m)]
+
+
+def plan_two_stage(initial: MMSetLike, target: MMSetLike, *, max_rounds: int = 8) -> ReconfigurationPlan:
+    """G3 of planners.md §4: goal cover + global flow, repeated on what is left while a round helps.
+
+    The first round is the original's single computation; later rounds (rarely needed) replan what
+    the first could not route, then surplus units fill target MMs.
+    """
+    start, goal = _as_map(initial), _as_map(target)
+    state = _State.start(start, goal)
+    round_flows: list[int] = []
+    first_border: list[MMCoord] = []
+    first_entry: dict[MMCoord, int] = {}
+    for iteration in range(max_rounds):
+        before = len(state.drafts)
+        if state.unbuilt() and state.sources():
+            value, border, entry = _build_round(state, iteration)
+            if not round_flows:
+                first_border, first_entry = border, entry
+            round_flows.append(value)
+        if len(state.drafts) == before and state.sources() and (candidates := _fill_candidates(state)):
+            round_flows.append(_fill_round(state, iteration, candidates))
+        if len(state.drafts) == before:
+            break
+    if not round_flows:
+        first_border = _border(state)
+    return _finish("two-stage", start, state, first_border, first_entry, round_flows, barrier=False)
+
+
+# --- G1: unit node capacity, iterations -----------------------------------------------------------------
+
+
+def source_tree(structure: Set[MMCoord], sources: Set[MMCoord], root: MMCoord) -> dict[MMCoord, MMCoord]:
+    """Parent of each MM in the tree of §2 phase 1: BFS from ``root`` where entering a source costs 1.
+
+    A 0/1 BFS: each MM keeps the neighbour that last improved its distance (neighbours scanned in
+    lexicographic order), so the tree prefers to run through MMs that stay.
+    """
+    dist = {root: 0}
+    parent: dict[MMCoord, MMCoord] = {}
+    queue = deque([root])
+    while queue:
+        u = queue.popleft()
+        for v in mm_neighbours(u):
+            if v not in structure:
+                continue
+            w = 1 if v in sources else 0
+            if dist[u] + w < dist.get(v, math.inf):
+                dist[v] = dist[u] + w
+                parent[v] = u
+                if w:
+                    queue.append(v)
+                else:
+                    queue.appendleft(v)
+    return parent
+
+
+def _leaf_sources(state: _State, root: MMCoord) -> list[MMCoord]:
+    sources = set(state.sources())
+    structure = state.present
+    if root not in structure or root in sources:
+        staying = sorted(structure - sources)
+        if not staying:
+            return []
+        root = staying[0]
+    parent = source_tree(structure, sources, root)
+    has_child = set(parent.values())
+    return [s for s in sorted(sources) if s in parent and s not in has_child]
+
+
+def _unit_capacity_paths(state: _State, root: MMCoord) -> tuple[MoveKind, list[tuple[MMCoord, ...]]]:
+    """One G1 iteration: vertex-disjoint paths from the leaf sources to the destinations (or fill targets)."""
+    eligible = _leaf_sources(state, root)
+    sources = set(state.sources())
+    empty = state.unbuilt()
+    capacity: dict[tuple[Hashable, Hashable], int] = {(SOURCE, (s, 0)): 1 for s in eligible}
+    for u in sorted(state.present):
+        if state.is_open(u) or u in sources:
+            capacity[((u, 0), (u, 1))] = 1
+            capacity.update({((u, 1), (v, 0)): 1 for v in mm_neighbours(u) if state.is_open(v)})
+    kind = MoveKind.BUILD if empty else MoveKind.FILL
+    if empty:
+        for d in _border(state):
+            for p in mm_neighbours(d):
+                if p in empty:
+                    capacity[((d, 1), (p, 2))] = 1
+                    capacity[((p, 2), SINK)] = 1
+    else:
+        capacity.update({((x, 1), SINK): 1 for x in _farthest(state, _fill_candidates(state))})
+    nodes = sorted({node for edge in capacity for node in edge if node not in (SOURCE, SINK)})
+    _, flow = edmonds_karp(capacity, [SINK, SOURCE, *nodes], SOURCE, SINK)
+    successors: dict[Hashable, list[Hashable]] = defaultdict(list)
+    for (u, v), f in flow.items():  # edmonds_karp lists edges in node order
+        successors[u].extend([v] * f)
+    paths = []
+    for s in eligible:
+        if flow.get((SOURCE, (s, 0)), 0) == 0:
+            continue
+        node: Hashable = (s, 0)
+        path = [s]
+        while node != SINK:
+            node = successors[node].pop(0)
+            if node != SINK and node[0] != path[-1]:  # type: ignore[index]
+                path.append(node[0])  # type: ignore[index]
+        paths.append(tuple(path))
+    return kind, paths
+
+
+def _farthest(state: _State, candidates: list[MMCoord]) -> list[MMCoord]:
+    """The candidates farthest from the sources through open MMs: filling them never cuts a shorter way to another."""
+    dist = {s: 0 for s in state.sources()}
+    queue = deque(dist)
+    while queue:
+        u = queue.popleft()
+        for v in mm_neighbours(u):
+            if state.is_open(v) and v not in dist:
+                dist[v] = dist[u] + 1
+                queue.append(v)
+    reached = [x for x in candidates if x in dist]
+    return [x for x in reached if dist[x] == max(dist[y] for y in reached)]
+
+
+def plan_unit_capacity(
+    initial: MMSetLike, target: MMSetLike, *, root: MMCoord = (0, 0, 0), max_iterations: int | None = None
+) -> ReconfigurationPlan:
+    """G1 of planners.md §2/§7.4: per iteration, only leaf sources of the source-counting BFS tree move,
+    along MM-disjoint paths of a unit-node-capacity max-flow; iterations are separated by barriers.
+
+    ``root`` is the coordination tree's root (the configured seed MM); when it is missing or a source,
+    the lexicographically first MM that stays is used.
+    """
+    start, goal = _as_map(initial), _as_map(target)
+    state = _State.start(start, goal)
+    limit = max_iterations if max_iterations is not None else 2 * len(start) + 2
+    round_flows: list[int] = []
+    first_border = _border(state)
+    for iteration in range(limit):
+        if not state.sources() or not (state.unbuilt() or _fill_candidates(state)):
+            break
+        kind, paths = _unit_capacity_paths(state, root)
+        if not paths:
+            state.issues.append(f"iteration {iteration}: no leaf source reaches a destination")
+            break
+        round_flows.append(len(paths))
+        for path in paths:
+            state.record(kind, path, iteration)
+    else:
+        if state.sources() and (state.unbuilt() or _fill_candidates(state)):
+            state.issues.append(f"stopped after {limit} iterations")
+    return _finish("unit-capacity", start, state, first_border, {}, round_flows, barrier=True)
