@@ -51,6 +51,7 @@ def plot_fault_curves(rows: Sequence[Mapping[str, Any]], out: str | os.PathLike[
             points = sorted((r["faults"], r["success_rate"]) for r in rows if r["kind"] == kind and r["agent"] == agent)
             ax.plot([p[0] for p in points], [p[1] for p in points], "-o", ms=4, label=agent)
         ax.set_title(f"{kind} faults")
+        ax.set_xticks(sorted({r["faults"] for r in rows}))
         ax.set_xlabel("faults per episode")
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)

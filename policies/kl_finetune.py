@@ -159,4 +159,11 @@ def finetune(config: TrainConfig, source: str, kl_coef: float, out_dir: str | Pa
         return model
 
     paths = greedy_paths(PolicyAgent(reference), make_env(config))
-    return learn(config, out_dir, make_model=make_model, faults=config.fault_model(paths), **learn_kwargs)
+    provenance = {
+        "finetuned_from": str(source),
+        "kl_coef": kl_coef,
+        "faults": f"{config.fault_count} {config.fault_kind} {config.fault_protocol}",
+    }
+    return learn(
+        config, out_dir, make_model=make_model, faults=config.fault_model(paths), provenance=provenance, **learn_kwargs
+    )

@@ -72,6 +72,10 @@ class TrainConfig:
     fault_protocol: str = "on-path"
     fault_free_share: float = 0.2  # share of training environments that stay fault-free
     mid_episode: float = 0.0
+    # generalisation: some environments train on other scaffolds, from random starts among their goals
+    extra_scenarios: tuple[str, ...] = ()
+    extra_envs: int = 0  # how many of the n_envs environments (taken round-robin over extra_scenarios)
+    extra_max_steps: int = 100
 
     def fault_model(self, paths: Mapping[tuple[Cell, Cell], Sequence[Cell]] | None = None) -> FaultModel | None:
         """Faults of the fault-tolerance fine-tuning; ``paths`` are the nominal paths faults go on."""
@@ -107,7 +111,12 @@ class LearnerEnv(gym.Wrapper):
         return mask
 
 
-def make_env(config: TrainConfig, fault_model: FaultModel | None = None) -> NavigationEnv:
+def make_env(config: TrainConfig, fault_model: FaultModel | None = None, extra: str | None = None) -> NavigationEnv:
+    """An environment of the main scenario, or of the extra scenario ``extra`` (random starts, fault-free)."""
+    if extra is not None:
+        return NavigationEnv(
+            extra, start="goals", max_steps=config.extra_max_steps, reward=config.reward, layout=config.layout
+        )
     return NavigationEnv(
         config.scenario,
         goals=config.goals,
@@ -120,11 +129,18 @@ def make_env(config: TrainConfig, fault_model: FaultModel | None = None) -> Navi
 
 
 def make_vec_env(config: TrainConfig, clock: list[float], faults: FaultModel | None = None) -> DummyVecEnv:
-    n_clean = round(config.n_envs * config.fault_free_share) if faults else config.n_envs
+    """``n_envs`` environments: the main scenario's first (a share fault-free if faults are drawn), then the extra ones."""
+    if config.extra_envs and not config.extra_scenarios or not 0 <= config.extra_envs < config.n_envs:
+        raise ValueError("extra_envs needs extra_scenarios and must leave at least one environment for the main scenario")
+    n_main = config.n_envs - config.extra_envs
+    n_clean = round(n_main * config.fault_free_share) if faults else n_main
     factories: list[Callable[[], gym.Env]] = []
     for k in range(config.n_envs):
         model = None if k < n_clean else faults
-        factories.append(lambda model=model: LearnerEnv(Monitor(make_env(config, model)), clock, config.reward_scale))
+        extra = config.extra_scenarios[(k - n_main) % len(config.extra_scenarios)] if k >= n_main else None
+        factories.append(
+            lambda model=model, extra=extra: LearnerEnv(Monitor(make_env(config, model, extra)), clock, config.reward_scale)
+        )
     vec = DummyVecEnv(factories)
     vec.seed(config.seed)
     return vec
@@ -232,6 +248,7 @@ def learn(
     out_dir: str | Path | None,
     make_model: Callable[[DummyVecEnv, Path | None], MaskablePPO] | None = None,
     faults: FaultModel | None = None,
+    provenance: dict[str, Any] | None = None,
     progress_bar: bool = True,
     log: Callable[[str], None] = print,
     extra_callbacks: list[BaseCallback] | None = None,
@@ -268,7 +285,14 @@ def learn(
     policy = export_actor(
         model.policy,
         evaluation.env.observer.layout,
-        {"trained": {"scenario": config.scenario, "steps": int(model.num_timesteps), "seed": config.seed}},
+        {
+            "trained": {
+                "scenario": config.scenario,
+                "steps": int(model.num_timesteps),
+                "seed": config.seed,
+                **(provenance or {}),
+            }
+        },
     )
     size = 0
     if out is not None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from .lattice import N_DIRECTIONS, Cell
 
@@ -88,3 +89,26 @@ def describe(fault: Fault) -> str:
     if isinstance(fault, FaultyCell):
         return "faulty cell {},{},{}".format(*fault.cell)
     return f"dead module {fault.module}"
+
+
+def fault_to_json(fault: Fault) -> dict[str, Any]:
+    """A fault as plain JSON (``fault_from_json`` reads it back): how a fault crosses a process boundary."""
+    if isinstance(fault, ConnectorFault):
+        return {"connector": [fault.module, fault.direction]}
+    if isinstance(fault, FaultyCell):
+        return {"cell": list(fault.cell)}
+    if isinstance(fault, DeadModule):
+        return {"module": fault.module}
+    raise TypeError(f"not a fault: {fault!r}")
+
+
+def fault_from_json(data: Mapping[str, Any]) -> Fault:
+    if "connector" in data:
+        module, direction = data["connector"]
+        return ConnectorFault(int(module), int(direction))
+    if "cell" in data:
+        x, y, z = data["cell"]
+        return FaultyCell((int(x), int(y), int(z)))
+    if "module" in data:
+        return DeadModule(int(data["module"]))
+    raise ValueError(f"not a fault: {dict(data)!r}")

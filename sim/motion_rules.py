@@ -138,6 +138,12 @@ class _LinkCheck:
     must_be_empty: tuple[int, ...]
     pairs: tuple[tuple[int, int], ...]  # opposite pairs around T that must not both be occupied
 
+    def holds(self, s: bytes) -> bool:
+        """Whether the neighbourhood ``s`` allows this link (the mover-side pair test aside)."""
+        if s[self.pivot] != OCCUPIED or s[self.target] != EMPTY or any(s[k] == OCCUPIED for k in self.must_be_empty):
+            return False
+        return not any(s[a] == OCCUPIED and s[b] == OCCUPIED for a, b in self.pairs)
+
 
 class MotionRules:
     """The one-step motion rule of one variant, as tables over a mover's neighbourhood.
@@ -219,29 +225,18 @@ class MotionRules:
         return found
 
     def allows(self, parity: int, states: bytes, link: int) -> bool:
-        """Whether the one link ``link`` is possible in ``states``: the test of :meth:`feasible_links` for a
-        single link, uncached, for callers that ask about one motion in neighbourhoods that rarely recur."""
-        s = states
-        if any(s[a] == OCCUPIED and s[b] == OCCUPIED for a, b in self._mover_pairs[parity]):
-            return False
-        c = self._checks[parity][link]
-        if s[c.pivot] != OCCUPIED or s[c.target] != EMPTY or any(s[k] == OCCUPIED for k in c.must_be_empty):
-            return False
-        return not any(s[a] == OCCUPIED and s[b] == OCCUPIED for a, b in c.pairs)
+        """Whether the one link ``link`` is possible in ``states``, uncached: for one motion asked about in
+        neighbourhoods that rarely recur (many Catoms moving), where :meth:`feasible_links` would test all."""
+        return not self._mover_blocked(parity, states) and self._checks[parity][link].holds(states)
+
+    def _mover_blocked(self, parity: int, s: bytes) -> bool:
+        return any(s[a] == OCCUPIED and s[b] == OCCUPIED for a, b in self._mover_pairs[parity])
 
     def _evaluate(self, parity: int, s: bytes) -> tuple[int, ...]:
-        if any(s[a] == OCCUPIED and s[b] == OCCUPIED for a, b in self._mover_pairs[parity]):
+        if self._mover_blocked(parity, s):
             return ()
-        out = []
-        for c in self._checks[parity]:
-            if s[c.pivot] != OCCUPIED or s[c.target] != EMPTY:
-                continue
-            if any(s[k] == OCCUPIED for k in c.must_be_empty):
-                continue
-            if any(s[a] == OCCUPIED and s[b] == OCCUPIED for a, b in c.pairs):
-                continue
-            out.append(c.link)
-        return tuple(out)
+        # the pivot test first, inline: it rejects most links without a call
+        return tuple(c.link for c in self._checks[parity] if s[c.pivot] == OCCUPIED and c.holds(s))
 
 
 def _rel(cell: Cell, origin: Cell) -> Cell:

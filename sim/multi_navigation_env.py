@@ -27,7 +27,7 @@ from .navigation_core import (
     shaped_reward,
 )
 from .navigation_memory import NavigationMemory
-from .observation import DEFAULT_LAYOUT, TWO_HOP_OFFSETS, Choices, Observer
+from .observation import DEFAULT_LAYOUT, Choices, Observer
 from .scenarios import Scenario, get_scenario
 from .state_view import StateViews
 from .world import Motion, StateArray
@@ -71,20 +71,22 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
     then resolved by the rule below and carried out.
 
     ## Conflict rule
-    The agents are taken in a priority order that rotates with the step (agent ``k`` first at step
-    ``t`` when ``t % n == k``, over the ``n`` agents still present). The motions are carried out one
-    after another in that order, each checked on the true occupancy that the earlier ones left, so
-    every motion obeys the motion rule on the real world. On top of that, the Catom-level guard of
-    the traffic light holds for the step: a cell that a Catom leaves or enters is claimed, and no
-    other Catom enters it; a Catom that moves is never a pivot (neither before nor after its
-    motion); a Catom that served as a pivot stays put. An agent that loses a claim, or whose motion
-    the earlier motions made infeasible, waits: that is a *conflict* (``info["conflict"]``; it costs
-    ``conflict_penalty``). A motion that the world would have refused anyway (the lock test that the
-    local view cannot see) is a *denial*, remembered as in the single env; an agent forgets its
-    denials when it moves or when the occupancy within two steps of it changes. Agents move only
-    through the cells of the static structure's motion graph (where a lone Catom could go): a motion
-    elsewhere, which only another agent as pivot could allow, is not offered, so every agent stays
-    in the scaffold.
+    The agents are taken in a priority order that rotates with the step (at step ``t``, the agents
+    still present in index order, starting from the ``t % n``-th of those ``n``). The motions are
+    carried out one after another in that order: an agent carries out one of the motions it believes
+    in (a pivot and link of its view into the target it chose), if the true occupancy that the
+    earlier motions left allows it, so every motion obeys the motion rule on the real world. On top
+    of that, the Catom-level guard of the traffic light holds for the step: a cell that a Catom
+    leaves or enters is claimed, and no other Catom enters it; a Catom that moves is never a pivot
+    (neither before nor after its motion); a Catom that served as a pivot stays put. An agent that
+    loses a claim, or whose motion the earlier motions made infeasible, waits: that is a *conflict*
+    (``info["conflict"]``; it costs ``conflict_penalty``). A motion that the world would have
+    refused anyway (the lock test that the local view cannot see) is a *denial*, remembered as in
+    the single env; an agent forgets its denials when it moves or when the occupancy within two
+    steps of it changes. Agents move only through the cells of the static structure's motion graph
+    (where a lone Catom could go): a motion elsewhere, which only another agent as pivot could
+    allow, is not offered, so every agent stays in the scaffold. Two agents side by side in a narrow
+    passage can freeze each other for good (each one's rotation needs the other's cell empty).
 
     ## Action Space
     ``Discrete(18)`` per agent (``local-v1``), the single env's action slots. A masked action is a
@@ -167,10 +169,6 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
         self.observer = Observer(layout)
         self._views = view_cache if view_cache is not None else ViewCache(VIEW_CACHE_LIMIT)
         self._state_views = StateViews(world.states, self.rules, targets=self.graph.index)
-        base = world.states.index((0, 0, 0))
-        self._around = tuple(
-            np.array([world.states.index(o) - base for o in TWO_HOP_OFFSETS[p]], dtype=np.intp) for p in (0, 1)
-        )
         # goal k reachable from node i of the graph (and not already there)
         self._reach = np.array([self.graph.distances_to(g, []) > 0 for g in self.goals])
         self._goal_cells = frozenset(self.goals)
@@ -213,14 +211,12 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
     def _observe(self, agent: str) -> dict[str, np.ndarray]:
         catom = self._catoms[agent]
         cell = catom.memory.cell
-        around = self._states.flat[self._around[cell[2] & 1] + self._states.index(cell)].tobytes()
+        around = self._state_views.around(self._states, cell)
         if around != catom.around:
             catom.memory.denied.clear()
             catom.around = around
-        view = self._views.get(
-            (cell, around, local_faults(cell, self._resolved)),
-            lambda: self._state_views.view(self._states, cell, self._resolved),
-        )
+        key = (cell, around, local_faults(cell, self._resolved))
+        view = self._views.get(key) or self._views.put(key, self._state_views.view(self._states, cell, self._resolved))
         catom.believed = view.believed
         catom.choices, obs = catom.memory.question(self.observer, view.believed, view.occupancy.copy())
         obs["action_mask"] = catom.choices.mask.astype(np.int8)
@@ -255,8 +251,9 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
                 starts.append(c)
                 near.add(c)
                 near.update(neighbours(c))
+        placed = set(starts)
         for c in eligible:
-            if len(starts) < n and c not in starts:
+            if len(starts) < n and c not in placed:
                 starts.append(c)
         if len(starts) < n:
             raise ValueError(f"scenario {self.scenario.name} has room for {len(starts)} navigating Catoms, not {n}")

@@ -85,20 +85,23 @@ def local_faults(cell: Cell, resolved: ResolvedFaults) -> frozenset:
 
 
 class ViewCache:
-    """Views by key, each computed once; the key must hold everything the view depends on."""
+    """Views by key (``get``, and ``put`` on a miss); the key must hold everything the view depends on.
+
+    Bounded: when full it starts over, which costs a few recomputations, never a wrong view.
+    """
 
     def __init__(self, limit: int = 200_000) -> None:
         self.limit = limit
         self._views: dict[Hashable, CellView] = {}
 
-    def get(self, key: Hashable, compute: Callable[[], CellView]) -> CellView:
-        found = self._views.get(key)
-        if found is None:
-            found = compute()
-            if len(self._views) > self.limit:
-                self._views.clear()
-            self._views[key] = found
-        return found
+    def get(self, key: Hashable) -> CellView | None:
+        return self._views.get(key)
+
+    def put(self, key: Hashable, view: CellView) -> CellView:
+        if len(self._views) >= self.limit:
+            self._views.clear()
+        self._views[key] = view
+        return view
 
 
 def cell_view(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Sequence
 from typing import Any
 
@@ -27,6 +26,7 @@ from .navigation_core import (
     navigation_observation_space,
     shaped_reward,
 )
+from .navigation_memory import NavigationMemory
 from .observation import DEFAULT_LAYOUT, Choices, Observer
 from .scenarios import Scenario, get_scenario
 
@@ -124,23 +124,22 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._views = ViewCache()
         self._faults: tuple[Fault, ...] = ()
         self._resolved = self.graph.resolve(())
-        self._cell: Cell = self.scenario.start
         self._goal: Cell = self.goals[0]
+        self._memory = NavigationMemory(self.scenario.start, self._goal)
         self._choices: Choices | None = None
 
     # --- what the Catom sees ---------------------------------------------------------------
     def _view(self, cell: Cell) -> CellView:
         """The static structure around ``cell`` never changes: the cell and the faults near it decide the view."""
-        resolved = self._resolved
-        return self._views.get(
-            (self.graph.index[cell], local_faults(cell, resolved)),
-            lambda: cell_view(cell, self._grid, self._static.__contains__, resolved, self.rules, self.observer),
+        key = (self.graph.index[cell], local_faults(cell, self._resolved))
+        return self._views.get(key) or self._views.put(
+            key, cell_view(cell, self._grid, self._static.__contains__, self._resolved, self.rules, self.observer)
         )
 
     def _observe(self) -> dict[str, np.ndarray]:
-        view = self._view(self._cell)
-        self._choices = self.observer.choices(self._cell, view.believed, self._denied)
-        return self.observer.observe(self._cell, self._goal, self._choices, view.occupancy.copy(), self._visited)
+        view = self._view(self._memory.cell)
+        self._choices, obs = self._memory.question(self.observer, view.believed, view.occupancy.copy())
+        return obs
 
     @property
     def current_choices(self) -> Choices:
@@ -193,7 +192,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         for name, cell in (("goal", self._goal), ("start", start)):
             if cell not in self.graph.index:
                 raise ValueError("{} {},{},{} is not a cell the mover can reach".format(name, *cell))
-        self._cell = start  # type: ignore[assignment]
+        self._memory = NavigationMemory(start, self._goal)  # type: ignore[arg-type]
         schedule = options.get("faults")
         if schedule is None and self.fault_model is not None:
             schedule = self.fault_model.sample(rng, self.graph, start, self._goal)  # type: ignore[arg-type]
@@ -201,10 +200,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
             schedule = FaultSchedule(tuple(schedule or ()))
         self._schedule = schedule
         self._set_faults(schedule.initial)
-        self._log = TripLog(self._goal, [self._cell], self._distances.exact(self._cell))
-        self._steps = 0
-        self._visited = Counter({self._cell: 1})
-        self._denied: set[Cell] = set()
+        self._log = TripLog(self._goal, [start], self._distances.exact(start))  # type: ignore[arg-type]
         obs = self._observe()
         return obs, self._info(stuck=False, invalid=False)
 
@@ -212,32 +208,31 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         if self._choices is None:
             raise RuntimeError("call reset() before step()")
         index = action_index(action, int(self.action_space.n))
-        log = self._log
-        before = self._distances(self._cell)
+        log, memory = self._log, self._memory
+        before = self._distances(memory.cell)
         target = self._choices.targets[index]
         invalid = target is None
-        self._steps += 1
-        if target is not None and self.graph.index.get(target, -1) in self._succ[self.graph.index[self._cell]]:
-            self._cell = target
+        if target is not None and self.graph.index.get(target, -1) in self._succ[self.graph.index[memory.cell]]:
+            revisit = memory.moved(target)
             log.motions += 1
             log.path.append(target)
-            revisit = target in self._visited
-            self._visited[target] += 1
-            self._denied = set()
-        else:
-            if target is not None:
-                log.denials += 1
-                self._denied.add(target)
+        elif target is not None:
+            memory.refused(target)
+            log.denials += 1
             revisit = True
-        for fault in self._schedule.appearing_at(self._steps):
+        else:
+            memory.steps += 1  # a masked action: a failed attempt, nothing learnt
+            revisit = True
+        for fault in self._schedule.appearing_at(memory.steps):
             self._set_faults((*self._faults, fault))
-        reached = self._cell == self._goal
-        reward = shaped_reward(self.reward_config, before, self._distances(self._cell), revisit, reached)
+        reached = memory.cell == self._goal
+        reward = shaped_reward(self.reward_config, before, self._distances(memory.cell), revisit, reached)
         obs = self._observe()
         stuck = not reached and not self._choices.mask.any()
         terminated = reached or stuck
-        truncated = not terminated and self._steps >= self.max_steps
+        truncated = not terminated and memory.steps >= self.max_steps
         return obs, reward, terminated, truncated, self._info(stuck, invalid)
 
     def _info(self, stuck: bool, invalid: bool) -> dict[str, Any]:
-        return self._log.info(self._distances.exact(self._cell), self._steps, stuck, invalid, self._faults)
+        memory = self._memory
+        return self._log.info(self._distances.exact(memory.cell), memory.steps, stuck, invalid, self._faults)

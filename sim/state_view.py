@@ -56,6 +56,7 @@ class StateViews:
             self._cells.append(np.array([states.index(o) - base for o in offsets], dtype=np.intp))
             self._reveals.append((_reveals(rules.offsets(p), p), _reveals(TWO_HOP_OFFSETS[p], p)))
         self._n_rule = len(rules.offsets(0))
+        self._hop_cells = [self._cells[p][N_DIRECTIONS + self._n_rule :] for p in (0, 1)]
         self._masks: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
         self._motions: dict[tuple[Cell, int], BelievedMotion | None] = {}
 
@@ -85,6 +86,11 @@ class StateViews:
             ok = self.targets is None or target in self.targets
             self._motions[key] = BelievedMotion((x + po[0], y + po[1], z + po[2]), target, link) if ok else None
         return self._motions[key]
+
+    def around(self, states: StateArray, cell: Cell) -> bytes:
+        """The states of the cells within two lattice steps of ``cell``: with the cell and the faults near it,
+        everything a view there depends on (a cache key)."""
+        return states.flat[self._hop_cells[cell[2] & 1] + states.index(cell)].tobytes()
 
     def view(self, states: StateArray, cell: Cell, resolved: ResolvedFaults) -> CellView:
         """What a Catom in ``cell`` believes it can do, and its occupancy input (``Observer.occupancy``)."""

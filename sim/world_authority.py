@@ -10,11 +10,18 @@ contacts it must ask its neighbours, through module-to-module traffic that never
 
 Dead modules (faults) are not running: the authority sends them nothing. A module whose process
 goes away during the run becomes a dead-module fault from then on (``on_departed``).
+
+Faults may also appear during the run (``appearing``: after a given number of the mover's granted
+motions, at once after that motion, before anyone hears of it). The world then tells what each
+module's body would tell it: a module whose broken connectors changed gets a START without a goal
+carrying its new ``broken_mask`` (nothing else changes for it), and a module that dies is shut down
+(its firmware stops and it leaves the run, as a dead module does).
 """
 
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from ..messaging import (
@@ -32,7 +39,7 @@ from ..messaging import (
     RunControl,
     Transport,
 )
-from .faults import NO_FAULTS, DeadModule
+from .faults import NO_FAULTS, DeadModule, Fault
 from .lattice import Cell, direction_to, neighbours
 from .local_view import broken_mask, contacts_mask
 from .motion_rules import DEFAULT_RULE, motion_rules
@@ -55,17 +62,28 @@ class Tally:
 class WorldAuthority:
     """Owns ``world`` (faults included) for run ``transport.run``, as node ``WORLD_ID`` of ``transport``.
 
-    ``mover`` heads for ``goal`` with at most ``max_steps`` attempts (0: no limit). The harness calls
-    ``start`` once every live module said ``Hello``, ``on_departed`` for nodes that went away, and
-    ``shutdown`` at the end; ``finished`` turns true when the mover sends STOP.
+    ``mover`` heads for ``goal`` with at most ``max_steps`` attempts (0: no limit); each fault of
+    ``appearing`` strikes after its number of granted motions. The harness calls ``start`` once every
+    live module said ``Hello``, ``on_departed`` for nodes that went away, and ``shutdown`` at the end;
+    ``finished`` turns true when the mover sends STOP.
     """
 
     def __init__(
-        self, transport: Transport, world: World, mover: int, goal: Cell, max_steps: int, rule: str = DEFAULT_RULE
+        self,
+        transport: Transport,
+        world: World,
+        mover: int,
+        goal: Cell,
+        max_steps: int,
+        rule: str = DEFAULT_RULE,
+        appearing: Iterable[tuple[int, Fault]] = (),
     ) -> None:
         rules = motion_rules(rule)
         if rules.variant.start_rule is not None:
             raise ValueError(f"rule {rule!r} is a graph-building variant, not a physical motion rule")
+        self.appearing = tuple(appearing)
+        if DeadModule(mover) in (f for _, f in self.appearing):
+            raise ValueError(f"the mobile Catom {mover} cannot die during its own run")
         self.world = world
         self.rules = rules
         self.rule = rule
@@ -166,11 +184,28 @@ class WorldAuthority:
         self.world.apply(verdict)
         if module == self.mover:
             self.tally.path.append(verdict.target)
+            for when, fault in self.appearing:
+                if when == self.tally.motions:
+                    self._strike(fault)
         touched = {m for c in (verdict.source, verdict.target) for n in neighbours(c) if (m := self.world.module_at(n))}
         for other in sorted(touched & self.live - {module}):
             self._send(self._contacts(other))
         self._send(self._contacts(module))
         self._send(MotionDone(msg.seq, verdict.target, self.world.module(module).orientation, **reply))
+
+    def _strike(self, fault: Fault) -> None:
+        """A scheduled fault appears: the modules it hits learn their new broken connectors, a dying one stops."""
+        world = self.world
+        before = {m: broken_mask(world.cell_of(m), world.resolved_faults) for m in self.live}
+        world.add_fault(fault)
+        if isinstance(fault, DeadModule) and fault.module in self.live:
+            self.live -= {fault.module}
+            self.dead.add(fault.module)
+            self._send(RunControl(RunCommand.SHUTDOWN, **self.endpoint.envelope(fault.module)))
+        for module in sorted(self.live):
+            mask = broken_mask(world.cell_of(module), world.resolved_faults)
+            if mask != before[module]:
+                self._send(RunControl(RunCommand.START, None, 0, world.grid.size, mask, **self.endpoint.envelope(module)))
 
     def _judge(self, module: int, target: Cell, pivot: Cell) -> Motion | DenyReason:
         """The motion to carry out, or why not.

@@ -9,6 +9,7 @@ from pathlib import Path
 from ..console import UsageError, stdout, table
 from ..sim.multi_navigation_env import MultiNavigationEnv, MultiRewardConfig
 from ..sim.observation import LAYOUTS
+from ..sim.scenarios import get_scenario
 
 
 def add_training_arguments(p: argparse.ArgumentParser, steps: int) -> None:
@@ -25,6 +26,15 @@ def add_training_arguments(p: argparse.ArgumentParser, steps: int) -> None:
     p.add_argument("--start", choices=("fixed", "goals"), default="fixed", help="fixed start, or random starts among goals")
     p.add_argument("--layout", choices=tuple(LAYOUTS), default="local-v1", help="observation layout (default: local-v1)")
     p.add_argument("--max-steps", type=int, default=50, help="step limit of an episode (default: 50)")
+    p.add_argument(
+        "--extra-scenario",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="also train on this scenario, from random starts among its goals (repeatable; for other scaffolds)",
+    )
+    p.add_argument("--extra-envs", type=int, default=0, help="environments given to the extra scenarios (default: 0)")
+    p.add_argument("--extra-max-steps", type=int, default=100, help="step limit in the extra scenarios (default: 100)")
     p.add_argument("--eval-every", type=int, default=10_000, help="steps between greedy evaluations (default: 10,000)")
     p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard logs to DIR/tensorboard")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -59,6 +69,10 @@ def config_from(args: argparse.Namespace):
 
     if args.steps < 1 or args.n_envs < 1 or args.eval_every < 1 or args.max_steps < 1:
         raise UsageError("--steps, --n-envs, --eval-every and --max-steps must be positive")
+    if bool(args.extra_scenario) != bool(args.extra_envs) or not 0 <= args.extra_envs < args.n_envs:
+        raise UsageError("--extra-scenario and --extra-envs go together, with fewer extra environments than --n-envs")
+    for name in [args.scenario, *args.extra_scenario]:
+        get_scenario(name)
     return TrainConfig(
         scenario=args.scenario,
         steps=args.steps,
@@ -73,6 +87,9 @@ def config_from(args: argparse.Namespace):
         max_steps=args.max_steps,
         eval_every=args.eval_every,
         tensorboard=args.tensorboard,
+        extra_scenarios=tuple(args.extra_scenario),
+        extra_envs=args.extra_envs,
+        extra_max_steps=args.extra_max_steps,
     )
 
 

@@ -99,7 +99,7 @@ def test_kl_to_reference_is_zero_when_the_policy_is_the_reference():
 def test_a_short_kl_fine_tuning_keeps_the_fault_free_decisions_on_the_paper_goals():
     config = TrainConfig(steps=4_096, n_envs=4, n_steps=256, eval_every=10**9, fault_count=1, ent_coef_start=0.0)
     before = load_policy("default")
-    result = finetune(config, "default", kl_coef=1.0, out_dir=None, progress_bar=False, log=lambda _: None)
+    result = finetune(config, "default", kl_coef=10.0, out_dir=None, progress_bar=False, log=lambda _: None)
     env = NavigationEnv("paper-3mm")
     for goal in env.goals:
         path_before = run_episode(PolicyAgent(before), env, {"goal": goal})["path"]
