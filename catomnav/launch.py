@@ -1,15 +1,19 @@
 """The launcher of a distributed navigation run: world authority, Catom processes, results.
 
 One run: the episode is drawn exactly as ``NavigationEnv.reset`` draws it (same scenario, goal,
-faults and seed give the same episode), the world authority (``catomnav.sim.world_authority``)
-runs here, and every live Catom runs its own firmware (``catomnav.modules.firmware``):
+faults and seed give the same episode) unless the caller gives one (``compare`` does: a start, a
+goal, faults at the start and faults appearing later), the world authority
+(``catomnav.sim.world_authority``) runs here, and every live Catom runs its own firmware
+(``catomnav.modules.firmware``), the mobile one with the strategy of ``config.pilot`` (the learned
+policy, or a gather-graph A* baseline, ``catomnav.modules.gather_navigator``):
 
 * ``zenoh``: a router hub and the world in this process; the Catoms in child processes started
   with subprocess (never forked), one per Catom or ``processes`` of them hosting several each, all
   clients of the hub on 127.0.0.1. The launcher waits until every Catom said Hello (each host says
   it only once it sees the whole run alive), starts the run, and turns a Catom process that goes
   away (liveliness) into a dead-module fault; losing the mobile Catom ends the run with an error.
-* ``memory``: everything in this process on a ``MemoryTransport``, deterministically.
+* ``memory``: everything in this process on a ``MemoryTransport``, deterministically; it also
+  counts message rounds (latency: a round delivers every message queued when it begins).
 
 Both transports carry the same messages, so with the same seed they give the same path and the
 same counts (the run id is of fixed length, so even the byte counts agree). Every child process
@@ -34,14 +38,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .messaging import CounterSnapshot, MemoryTransport, MessageCounter, Transport
-from .modules.firmware import REPLY_TIMEOUT_S
+from .modules.firmware import REPLY_TIMEOUT_S, PilotFactory
+from .modules.gather_navigator import OracleWorld, PilotSettings, pilot_factory
 from .modules.runtime import Host, VirtualClock, format_ids, settle
 from .policies.numpy_policy import DEFAULT_POLICY, NumpyPolicy, load_policy
-from .sim.fault_model import FaultModel
+from .sim.fault_model import FaultModel, FaultSchedule
 from .sim.faults import Fault, describe
 from .sim.lattice import Cell
 from .sim.navigation_env import NavigationEnv
 from .sim.scenarios import Scenario, get_scenario
+from .sim.world import Module, World
 from .sim.world_authority import WorldAuthority
 
 if TYPE_CHECKING:
@@ -59,7 +65,10 @@ class LaunchError(RuntimeError):
 
 @dataclass(frozen=True)
 class LaunchConfig:
-    """What to run; ``processes`` None means one process per Catom (Zenoh only)."""
+    """What to run; ``processes`` None means one process per Catom (Zenoh only).
+
+    ``mid_episode`` is the probability that a drawn fault appears on the way rather than at the start.
+    """
 
     scenario: str = "paper-3mm"
     goal: Cell | None = None
@@ -69,10 +78,12 @@ class LaunchConfig:
     faults: int = 0
     kind: str = "connector"
     protocol: str = "on-path"
+    mid_episode: float = 0.0
     seed: int = 0
     max_steps: int = 50
     reply_timeout: float = REPLY_TIMEOUT_S
     timeout: float = 120.0  # seconds for the run itself, after start-up
+    pilot: PilotSettings = PilotSettings()
 
     def __post_init__(self) -> None:
         if self.transport not in TRANSPORTS:
@@ -83,24 +94,53 @@ class LaunchConfig:
             raise ValueError("faults must be >= 0")
         if self.max_steps < 1:
             raise ValueError("max_steps must be at least 1")
+        if not 0.0 <= self.mid_episode <= 1.0:
+            raise ValueError("the probability of a fault appearing mid-episode must be in 0..1")
 
 
 @dataclass(frozen=True)
 class Episode:
-    """The scenario, goal and faults of one run."""
+    """The scenario, start (None: the scenario's), goal and faults of one run; ``appearing`` faults strike after
+    their number of granted motions."""
 
     scenario: Scenario
     goal: Cell
     faults: tuple[Fault, ...]
+    appearing: tuple[tuple[int, Fault], ...] = ()
+    start: Cell | None = None
+
+    def __post_init__(self) -> None:
+        if self.start is None:
+            object.__setattr__(self, "start", self.scenario.start)
+
+    def world(self) -> World:
+        """The world at the start: the mover in its start cell, the initial faults in place."""
+        world = self.scenario.world()
+        mover = world.remove(self.scenario.mover)
+        world.add(Module(mover.id, self.start or mover.cell, mover.orientation))
+        world.set_faults(self.faults)
+        return world
+
+    def described_faults(self) -> list[str]:
+        return [describe(f) for f in self.faults] + [f"{describe(f)} (after {when} motions)" for when, f in self.appearing]
 
 
 def draw_episode(config: LaunchConfig) -> Episode:
-    """The episode ``NavigationEnv.reset(seed=config.seed)`` draws: the goal (unless given), then the faults."""
+    """The episode ``NavigationEnv.reset(seed=config.seed)`` draws: the goal (unless given), then the faults.
+
+    The faults are drawn from the environment's generator right after the goal, as ``reset`` itself
+    would draw them, so that the schedule's faults that appear later are known too.
+    """
     scenario = get_scenario(config.scenario)
-    model = FaultModel(config.faults, config.kind, config.protocol) if config.faults else None
-    env = NavigationEnv(scenario, max_steps=config.max_steps, fault_model=model)
-    _, info = env.reset(seed=config.seed, options={} if config.goal is None else {"goal": config.goal})
-    return Episode(scenario, tuple(info["goal"]), tuple(env.current_faults))
+    env = NavigationEnv(scenario, max_steps=config.max_steps)
+    options: dict[str, Any] = {"faults": ()} | ({} if config.goal is None else {"goal": config.goal})
+    _, info = env.reset(seed=config.seed, options=options)
+    goal = tuple(info["goal"])
+    schedule = FaultSchedule()
+    if config.faults:
+        model = FaultModel(config.faults, config.kind, config.protocol, config.mid_episode)
+        schedule = model.sample(env.np_random, env.graph, scenario.start, goal)  # type: ignore[arg-type]
+    return Episode(scenario, goal, schedule.initial, schedule.appearing)  # type: ignore[arg-type]
 
 
 @dataclass
@@ -129,7 +169,7 @@ class LaunchResult:
     transport: str
     goal: Cell
     success: bool
-    reason: str  # goal, step-limit or stuck
+    reason: str  # goal, step-limit or stuck; a pilot's own outcome (no-path, gather-timeout) if it gave one
     path: list[Cell]
     steps: int
     denied: dict[str, int]
@@ -143,6 +183,8 @@ class LaunchResult:
     faults: list[str]
     departed: list[int] = field(default_factory=list)
     memory_kb: list[dict[str, int]] = field(default_factory=list)  # per Catom process
+    method: str = "rl"
+    rounds: int | None = None  # message rounds from START to the end of the run (in memory only)
 
     @property
     def motions(self) -> int:
@@ -167,6 +209,8 @@ class LaunchResult:
             "wall_s": round(self.wall_s, 4),
             "scenario": self.scenario,
             "transport": self.transport,
+            "method": self.method,
+            "rounds": self.rounds,
             "goal": list(self.goal),
             "reason": self.reason,
             "steps": self.steps,
@@ -243,10 +287,18 @@ def run_id() -> str:
 class Launcher:
     """Runs ``config`` once. ``status`` gets one-line progress; ``on_event`` gets ``spawned``, ``ready``,
     ``motion`` and ``finished`` with this launcher (tests use it to act mid-run). Pass ``hub`` to run
-    on an existing Zenoh hub instead of opening one."""
+    on an existing Zenoh hub instead of opening one, ``episode`` to run that episode instead of
+    drawing one, ``policy`` to use a policy already loaded."""
 
     def __init__(
-        self, config: LaunchConfig, *, hub: ZenohHub | None = None, status: Status | None = None, on_event: Event | None = None
+        self,
+        config: LaunchConfig,
+        *,
+        hub: ZenohHub | None = None,
+        status: Status | None = None,
+        on_event: Event | None = None,
+        episode: Episode | None = None,
+        policy: NumpyPolicy | None = None,
     ) -> None:
         self.config = config
         self.hub = hub
@@ -255,15 +307,18 @@ class Launcher:
         self.run_id = run_id()
         self.children: list[Child] = []
         self.authority: WorldAuthority | None = None
-        self.policy: NumpyPolicy | None = None
-        self.episode: Episode | None = None
+        self.policy = policy
+        self.episode = episode
         self.startup_s = 0.0  # until every Catom said Hello
         self.run_s = 0.0
+        self.rounds: int | None = None
 
     def prepare(self) -> None:
         """Load the policy and draw the episode: bad input fails here (``ValueError``s), before anything starts."""
-        self.policy = load_policy(self.config.policy)
-        self.episode = draw_episode(self.config)
+        if self.policy is None:
+            self.policy = load_policy(self.config.policy)
+        if self.episode is None:
+            self.episode = draw_episode(self.config)
 
     def run(self) -> LaunchResult:
         if self.policy is None or self.episode is None:
@@ -280,7 +335,10 @@ class Launcher:
         authority = self.authority
         assert authority is not None
         tally = authority.tally
+        outcomes = {k: v for r in reports for k, v in r.get("outcomes", {}).items()}
         reason = "goal" if authority.success else "step-limit" if tally.requests >= config.max_steps else "stuck"
+        if not authority.success and outcomes.get(str(authority.mover)) not in (None, "goal"):
+            reason = outcomes[str(authority.mover)]
         return LaunchResult(
             scenario=episode.scenario.name,
             transport=config.transport,
@@ -297,16 +355,23 @@ class Launcher:
             startup_s=self.startup_s,
             run_s=self.run_s,
             decision_s=[t for r in reports for t in r["decision_s"]],
-            faults=[describe(f) for f in episode.faults],
+            faults=episode.described_faults(),
             departed=list(authority.departed),
             memory_kb=[r["memory_kb"] for r in reports],
+            method=config.pilot.method,
+            rounds=self.rounds,
         )
 
     def _authority(self, transport: Transport, episode: Episode) -> WorldAuthority:
-        world = episode.scenario.world()
-        world.set_faults(episode.faults)
-        self.authority = WorldAuthority(transport, world, episode.scenario.mover, episode.goal, self.config.max_steps)
+        mover, config = episode.scenario.mover, self.config
+        self.authority = WorldAuthority(
+            transport, episode.world(), mover, episode.goal, config.max_steps, appearing=episode.appearing
+        )
         return self.authority
+
+    def _oracle(self, episode: Episode) -> OracleWorld | None:
+        """What the oracle knows, if it is the method: the world of the episode and its schedule."""
+        return OracleWorld(episode.world(), episode.appearing) if self.config.pilot.method == "oracle" else None
 
     # --- in memory -------------------------------------------------------------------------
     def _run_memory(self, episode: Episode, policy: NumpyPolicy) -> tuple[CounterSnapshot, list[dict[str, Any]]]:
@@ -314,13 +379,16 @@ class Launcher:
         authority = self._authority(transport, episode)
         clock = VirtualClock()
         began = time.perf_counter()
-        host = Host(transport, authority.live, policy, clock, self.config.reply_timeout)
+        pilot: PilotFactory | None = pilot_factory(self.config.pilot, self._oracle(episode))
+        host = Host(transport, authority.live, policy, clock, self.config.reply_timeout, pilot)
         host.startup()
         settle(transport, host, clock)
         self.startup_s = time.perf_counter() - began
         self.on_event("ready", self)
+        rounds = transport.rounds
         authority.start()
         settle(transport, host, clock)
+        self.rounds = transport.rounds - rounds
         if not authority.finished:
             raise LaunchError("the run stalled: the mobile Catom neither moves nor stops")
         self.run_s = time.perf_counter() - began - self.startup_s
@@ -344,6 +412,9 @@ class Launcher:
             authority = self._authority(transport, episode)
             live = sorted(authority.live)
             groups = split(live, min(processes, len(live)))
+            oracle = self._oracle(episode)
+            if oracle is not None:
+                (workdir / "oracle.json").write_text(json.dumps(oracle.to_json()))
             stack.callback(self._reap)
             began = time.perf_counter()
             self._start_up(transport, authority, hub.locator, groups, workdir)
@@ -410,7 +481,10 @@ class Launcher:
             "--reply-timeout", str(config.reply_timeout),
             "--startup-timeout", str(startup_timeout),
             "--lease-ms", str(lease),
+            *config.pilot.args(),
         ]  # fmt: skip
+        if (workdir / "oracle.json").is_file():
+            args += ["--oracle", str(workdir / "oracle.json")]
         out, err = workdir / f"{k}.out", workdir / f"{k}.err"
         with out.open("wb") as stdout, err.open("wb") as stderr, signals_deferred():
             proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=stdout, stderr=stderr, start_new_session=True)

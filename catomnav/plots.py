@@ -63,3 +63,43 @@ def plot_fault_curves(rows: Sequence[Mapping[str, Any]], out: str | os.PathLike[
     with atomic_output(out, "wb") as handle:
         fig.savefig(handle, format="png")
     plt.close(fig)
+
+
+def plot_compare(rows: Sequence[Mapping[str, Any]], out: str | os.PathLike[str], title: str = "") -> None:
+    """``catomnav compare``'s rows: messages and success against faults (first scenario) and, with several
+    scenarios, against the number of Catoms of the scaffold (at the lowest fault level)."""
+    plt = _pyplot()
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    styles = dict(zip(methods, ["-o", "--s", ":^", "-.D", "-v", "--x"], strict=False))
+    lines = 2 if len(scenarios) > 1 else 1
+    fig, axes = plt.subplots(lines, 2, figsize=(9.5, 3.9 * lines), dpi=110, squeeze=False)
+    lowest = min(r["faults"] for r in rows)
+    panels = [("faults", [r for r in rows if r["scenario"] == scenarios[0]], f"faults per episode ({scenarios[0]})")]
+    if lines == 2:
+        panels.append(("catoms", [r for r in rows if r["faults"] == lowest], f"Catoms in the scaffold ({lowest} faults)"))
+    for (x, chosen, xlabel), (messages, success) in zip(panels, axes, strict=True):
+        for method in methods:
+            mine = sorted((r[x], r["mean_messages"], r["success_rate"]) for r in chosen if r["method"] == method)
+            messages.plot([p[0] for p in mine], [p[1] for p in mine], styles[method], ms=4, label=method)
+            success.plot([p[0] for p in mine], [p[2] for p in mine], styles[method], ms=4, label=method)
+        messages.set_ylabel("module-to-module messages / navigation")
+        success.set_ylabel("success rate (reachable episodes)")
+        success.set_ylim(-0.03, 1.03)
+        for ax in (messages, success):
+            ax.set_xlabel(xlabel)
+            ax.grid(alpha=0.3)
+            if x == "catoms":
+                ax.set_xscale("log")
+                ax.set_xticks(sorted({r["catoms"] for r in chosen}), [str(c) for c in sorted({r["catoms"] for r in chosen})])
+                ax.minorticks_off()
+        if x == "catoms":
+            messages.set_yscale("symlog", linthresh=10)
+            messages.set_ylim(bottom=0)
+    axes[0][0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_output(out, "wb") as handle:
+        fig.savefig(handle, format="png")
+    plt.close(fig)

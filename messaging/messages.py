@@ -44,6 +44,7 @@ class DenyReason(IntEnum):
     BUSY = 5  # a motion nearby is still in progress
     NOT_RUNNING = 6  # the run is not started or already stopped
     STEP_LIMIT = 7  # the mover used up its step budget
+    DISCONNECTS = 8  # the rest of the structure would fall apart without the mover
 
 
 class Role(IntEnum):
@@ -289,6 +290,18 @@ class LightGrant(Message):
     TRAFFIC = Traffic.MODULE
     level: Annotated[Level, wire.EnumCode(Level)]
     unit: NodeId
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class LightRelease(Message):
+    """Traffic light: ``unit`` has left the MM whose seed is ``target`` (at MM level) entirely."""
+
+    KIND = 25
+    TRAFFIC = Traffic.MODULE
+    level: Annotated[Level, wire.EnumCode(Level)]
+    unit: NodeId
+    target: CellField
 
 
 @register

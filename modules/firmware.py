@@ -16,15 +16,24 @@ Silent neighbours: the mover waits only for the neighbours its transport reports
 module runs no firmware; a killed process drops its liveliness token), stops waiting for one that
 goes away meanwhile (``on_departed``), and gives up on the rest after ``reply_timeout`` (``on_tick``).
 The same class runs on every transport; nothing here imports torch.
+
+Every Catom also relays gathers (``GatherRequest``/``GatherReply``, see ``gather_navigator``), and a
+Catom built with a ``pilot`` factory moves with that strategy instead of the navigator (the gather-graph
+A* baselines): the pilot takes over the world's answers to its motions from START to its STOP. A Catom
+told to shut down leaves the run (its endpoint closes): nobody waits for a stopped module, be it at
+the end of the run or because the world killed it (a dead-module fault appearing mid-run).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Protocol
 
 from ..messaging import (
     WORLD_ID,
+    GatherReply,
+    GatherRequest,
     Hello,
     Message,
     MotionDeny,
@@ -40,10 +49,33 @@ from ..messaging import (
 )
 from ..sim.lattice import N_DIRECTIONS, Cell, Grid, direction_to
 from ..sim.local_view import LocalView, NeighbourReport
+from .gather_navigator import GatherRelay
 from .navigator import Navigator, Policy
 
 REPLY_TIMEOUT_S = 5.0  # a live neighbour that has not answered by then is taken as silent
 Clock = Callable[[], float]
+
+
+class Pilot(Protocol):
+    """A mobile Catom's strategy in place of the learned navigator; ``outcome`` says why it stopped."""
+
+    outcome: str | None
+
+    @property
+    def waiting(self) -> bool: ...
+
+    def start(self) -> None: ...
+
+    def on_motion_deny(self, msg: MotionDeny) -> None: ...
+
+    def on_motion_done(self, msg: MotionDone) -> None: ...
+
+    def on_departed(self, node: int) -> None: ...
+
+    def on_tick(self, now: float) -> None: ...
+
+
+PilotFactory = Callable[["Catom", Cell, int], Pilot]  # (the Catom, its goal, its step budget)
 
 
 class Catom:
@@ -51,13 +83,23 @@ class Catom:
 
     ``clock`` gives seconds for reply timeouts (monotonic, or virtual on the in-memory transport);
     ``decision_times`` collects, per decision, the wall-clock seconds from the event that called for
-    it (start, motion done, denial) to the motion request.
+    it (start, motion done, denial) to the motion request. ``pilot`` (None: the learned navigator)
+    makes the strategy of this Catom if it is told to move.
     """
 
     def __init__(
-        self, transport: Transport, node_id: int, policy: Policy, clock: Clock, reply_timeout: float = REPLY_TIMEOUT_S
+        self,
+        transport: Transport,
+        node_id: int,
+        policy: Policy,
+        clock: Clock,
+        reply_timeout: float = REPLY_TIMEOUT_S,
+        pilot: PilotFactory | None = None,
     ) -> None:
         self.policy = policy
+        self.make_pilot = pilot
+        self.pilot: Pilot | None = None
+        self.relay = GatherRelay(self)
         self.clock = clock
         self.reply_timeout = reply_timeout
         self.cell: Cell | None = None
@@ -83,6 +125,8 @@ class Catom:
             RunControl: self.on_run_control,
             MotionDeny: self.on_motion_deny,
             MotionDone: self.on_motion_done,
+            GatherRequest: self.relay.on_request,
+            GatherReply: self.relay.on_reply,
         }
         self.endpoint = transport.endpoint(node_id, self.on_message)
 
@@ -93,7 +137,7 @@ class Catom:
     @property
     def waiting(self) -> bool:
         """Waiting for neighbours' replies (so time passing may change what it does)."""
-        return self._querying and not self.shut_down
+        return (self._querying or (self.pilot is not None and self.pilot.waiting)) and not self.shut_down
 
     def _send(self, msg: Message) -> None:
         self.endpoint.send(msg)
@@ -112,6 +156,9 @@ class Catom:
         """Node ``node`` went away: never wait for it; a view that counted on it is out of date."""
         if self.shut_down:
             return
+        self.relay.on_departed(node)
+        if self.pilot is not None:
+            self.pilot.on_departed(node)
         if node in self.neighbours.values():
             self._view = None
         if self._querying and node in self._awaiting:
@@ -120,7 +167,9 @@ class Catom:
 
     def on_tick(self, now: float) -> None:
         """Time passes: replies still missing after the timeout are taken as silence."""
-        if self.waiting and now >= self._deadline:
+        if self.pilot is not None and not self.shut_down:
+            self.pilot.on_tick(now)
+        if self._querying and not self.shut_down and now >= self._deadline:
             self._awaiting.clear()
             self._maybe_decide()
 
@@ -148,10 +197,15 @@ class Catom:
             return
         if msg.command is RunCommand.SHUTDOWN:
             self.shut_down = True
+            self.endpoint.close()
         elif msg.command is RunCommand.START and self.cell is not None and msg.grid is not None and min(msg.grid) > 0:
             self.grid = Grid(msg.grid)
             self.broken = msg.broken_mask
-            if msg.goal is not None:
+            if msg.goal is not None and self.make_pilot is not None:
+                self.pilot = self.make_pilot(self, msg.goal, msg.max_steps)
+                self._handlers.update({MotionDeny: self.pilot.on_motion_deny, MotionDone: self.pilot.on_motion_done})
+                self.pilot.start()
+            elif msg.goal is not None:
                 self.navigator = Navigator(self.policy, self.cell, msg.goal, msg.max_steps)
                 self._next_decision()
 

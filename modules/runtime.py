@@ -3,8 +3,9 @@
 Two hosts share :class:`Host`:
 
 * in process and deterministic, on a ``MemoryTransport`` with a :class:`VirtualClock`: ``settle``
-  delivers until the transport is idle, and only then lets time pass, so that a reply that has not
-  arrived by then is missing (what a timeout would find, without waiting for it);
+  delivers until the transport is idle (telling the Catoms of endpoints that closed meanwhile), and
+  only then lets time pass, so that a reply that has not arrived by then is missing (what a timeout
+  would find, without waiting for it);
 * as an OS process on one Zenoh client session: ``serve``, the body of ``python -m
   catomnav.modules.host``. It waits until it sees every node of the run alive (so that a Catom
   never takes a live neighbour for a silent one), says Hello, and runs until all its Catoms are
@@ -22,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ..messaging import WORLD_ID, MemoryTransport, Transport
-from .firmware import REPLY_TIMEOUT_S, Catom, Clock
+from .firmware import REPLY_TIMEOUT_S, Catom, Clock, PilotFactory
 from .navigator import Policy
 
 TICK_S = 0.2  # longest a process host waits for a message before it looks at the time (timeouts are seconds)
@@ -32,7 +33,7 @@ EXIT_RUNTIME = 3  # the run could not go on: start-up timed out, the world (or t
 
 
 class Host:
-    """The Catoms ``ids`` of this process on ``transport``, all holding ``policy``."""
+    """The Catoms ``ids`` of this process on ``transport``, all holding ``policy`` (and ``pilot``, see ``Catom``)."""
 
     def __init__(
         self,
@@ -41,10 +42,11 @@ class Host:
         policy: Policy,
         clock: Clock,
         reply_timeout: float = REPLY_TIMEOUT_S,
+        pilot: PilotFactory | None = None,
     ) -> None:
         self.transport = transport
         self.reply_timeout = reply_timeout
-        self.catoms = [Catom(transport, node, policy, clock, reply_timeout) for node in sorted(ids)]
+        self.catoms = [Catom(transport, node, policy, clock, reply_timeout, pilot) for node in sorted(ids)]
 
     def startup(self) -> None:
         for catom in self.catoms:
@@ -68,13 +70,15 @@ class Host:
         return all(catom.shut_down for catom in self.catoms)
 
     def report(self) -> dict[str, Any]:
-        """What the launcher sums over processes: counts of what was sent from here, and decision times."""
+        """What the launcher sums over processes: counts of what was sent from here, decision times, and why
+        each pilot stopped."""
         return {
             "pid": os.getpid(),
             "ids": [catom.node_id for catom in self.catoms],
             "counter": self.transport.counter.snapshot(),
             "decision_s": [t for catom in self.catoms for t in catom.decision_times],
             "memory_kb": memory_kb(),
+            "outcomes": {str(c.node_id): c.pilot.outcome for c in self.catoms if c.pilot is not None and c.pilot.outcome},
         }
 
 
@@ -90,10 +94,19 @@ class VirtualClock:
 
 def settle(transport: MemoryTransport, host: Host, clock: VirtualClock) -> int:
     """Deliver until idle; while Catoms still wait for replies, let their timeout pass. Returns messages delivered."""
-    delivered = transport.run_until_idle()
+    delivered = _deliver(transport, host)
     while host.waiting:
         clock.now += host.reply_timeout
         host.tick(clock.now)
+        delivered += _deliver(transport, host)
+    return delivered
+
+
+def _deliver(transport: MemoryTransport, host: Host) -> int:
+    """Deliver until idle, telling the Catoms of every endpoint that closed (which may make them send more)."""
+    delivered = transport.run_until_idle()
+    while (gone := transport.departed()) is not None:
+        host.on_departed(gone)
         delivered += transport.run_until_idle()
     return delivered
 
@@ -107,6 +120,7 @@ def serve(
     reply_timeout: float,
     startup_timeout: float,
     lease_ms: int,
+    pilot: PilotFactory | None = None,
 ) -> tuple[int, dict[str, Any] | None]:
     """Host ``ids`` on a Zenoh session to the hub ``connect`` until shut down; returns (exit code, report).
 
@@ -117,7 +131,7 @@ def serve(
     from ..messaging.zenoh_transport import ZenohTransport  # the in-memory host does not load Zenoh
 
     with ZenohTransport(run, connect=connect, lease_ms=lease_ms) as transport:
-        host = Host(transport, ids, policy, time.monotonic, reply_timeout)
+        host = Host(transport, ids, policy, time.monotonic, reply_timeout, pilot)
         if not transport.wait_alive({WORLD_ID, *expect, *ids}, startup_timeout):
             return EXIT_RUNTIME, None
         host.startup()

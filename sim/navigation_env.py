@@ -236,3 +236,6 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
     def _info(self, stuck: bool, invalid: bool) -> dict[str, Any]:
         memory = self._memory
         return self._log.info(self._distances.exact(memory.cell), memory.steps, stuck, invalid, self._faults)
+
+
+gym.register(id="catomnav/Navigate-v0", entry_point=f"{__name__}:NavigationEnv")

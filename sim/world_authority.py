@@ -20,13 +20,17 @@ carrying its new ``broken_mask`` (nothing else changes for it), and a module tha
 
 from __future__ import annotations
 
+import heapq
+import math
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from ..messaging import (
     WORLD_ID,
     DenyReason,
+    Envelope,
     Hello,
     Message,
     MotionDeny,
@@ -106,15 +110,7 @@ class WorldAuthority:
         self.endpoint.send(msg)
 
     def _contacts(self, module: int) -> NeighbourChanged:
-        cell = self.world.cell_of(module)
-        world = self.world
-        around = [world.module_at(n) for n in neighbours(cell)]
-        return NeighbourChanged(
-            cell,
-            contacts_mask(cell, world.is_occupied),
-            tuple(m for m in around if m is not None),
-            **self.endpoint.envelope(module),
-        )
+        return contacts_message(self.world, module, self.endpoint.envelope(module))
 
     def start(self) -> None:
         """Tell every live module its contacts and start-up facts; the mover last, with its goal."""
@@ -220,14 +216,205 @@ class WorldAuthority:
             return DenyReason.OTHER
         if module == self.mover and self.max_steps and self.tally.requests >= self.max_steps:
             return DenyReason.STEP_LIMIT
-        if self.world.is_occupied(target):
-            return DenyReason.TARGET_OCCUPIED
-        found = [m for m in self.world.motions(module, self.rule) if m.target == target]
-        if found:
-            return next((m for m in found if m.pivot == pivot), found[0])
-        cell = self.world.cell_of(module)
-        if any(m.target == target for m in feasible_motions(self.world.states, self.rules, module, cell, NO_FAULTS)):
-            return DenyReason.FAULT
-        if direction_to(cell, pivot) is None or not self.world.is_occupied(pivot):
-            return DenyReason.BAD_PIVOT
-        return DenyReason.RULES
+        return judge_motion(self.world, self.rule, module, target, pivot)
+
+
+def contacts_message(world: World, module: int, envelope: Envelope) -> NeighbourChanged:
+    """What a module's body tells it of its contacts: its cell, which connectors touch a module, and whom."""
+    cell = world.cell_of(module)
+    around = [world.module_at(n) for n in neighbours(cell)]
+    touching = tuple(m for m in around if m is not None)
+    return NeighbourChanged(cell, contacts_mask(cell, world.is_occupied), touching, **envelope)
+
+
+def judge_motion(world: World, rule: str, module: int, target: Cell, pivot: Cell) -> Motion | DenyReason:
+    """The physics of one motion request: the motion to carry out (the named pivot if it can, else any
+    intact one), or why there is none."""
+    if world.is_occupied(target):
+        return DenyReason.TARGET_OCCUPIED
+    found = [m for m in world.motions(module, rule) if m.target == target]
+    if found:
+        return next((m for m in found if m.pivot == pivot), found[0])
+    cell = world.cell_of(module)
+    if any(m.target == target for m in feasible_motions(world.states, motion_rules(rule), module, cell, NO_FAULTS)):
+        return DenyReason.FAULT
+    if direction_to(cell, pivot) is None or not world.is_occupied(pivot):
+        return DenyReason.BAD_PIVOT
+    return DenyReason.RULES
+
+
+# --- many movers: rounds ------------------------------------------------------------------------------
+
+
+class MotionGuard(Protocol):
+    """What keeps simultaneous motions apart (``planner.traffic_light.CellGuard`` is one)."""
+
+    def claim_motion(self, motion: Motion) -> bool: ...
+
+    def release(self, catom: int) -> list[int]: ...
+
+
+def stays_connected(world: World, module: int) -> bool:
+    """Whether the other modules stay one connected piece without ``module``: the test before it may move.
+
+    The mover rotates around a neighbour, so it stays attached to the rest; what a motion can break
+    is the rest itself, when the mover was the only link between its neighbours. A best-first search
+    from one neighbour towards the others usually settles it within a few cells.
+    """
+    cell = world.cell_of(module)
+    around = [n for n in neighbours(cell) if world.is_occupied(n)]
+    if len(around) <= 1:
+        return True
+    missing = set(around[1:])
+    seen = {cell, around[0]}
+    frontier = [(0.0, around[0])]
+    while frontier and missing:
+        _, here = heapq.heappop(frontier)
+        for n in neighbours(here):
+            if n in seen or not world.is_occupied(n):
+                continue
+            seen.add(n)
+            missing.discard(n)
+            heapq.heappush(frontier, (min(math.dist(n, m) for m in missing) if missing else 0.0, n))
+    return not missing
+
+
+def is_connected(world: World) -> bool:
+    """Whether all modules form one connected piece (the full check, for verification)."""
+    cells = world.cells
+    if not cells:
+        return True
+    seen = {cells[0]}
+    frontier = [cells[0]]
+    while frontier:
+        for n in neighbours(frontier.pop()):
+            if n not in seen and world.is_occupied(n):
+                seen.add(n)
+                frontier.append(n)
+    return len(seen) == len(cells)
+
+
+@dataclass
+class RoundTally:
+    """What the world saw of a round-based run."""
+
+    rounds: int = 0
+    motions: int = 0
+    requests: int = 0
+    denials: Counter[str] = field(default_factory=Counter)  # by DenyReason name
+    collisions: int = 0  # motions carried out although they conflict with another one of the same round
+    disconnected: int = 0  # rounds after which the structure was found in pieces (verify mode)
+
+
+class RoundAuthority:
+    """The world of a run where many modules move at once, in rounds (a meta-module reconfiguration).
+
+    Motion requests are collected during a round and carried out together when the harness calls
+    ``end_round``, in order of module id (so the outcome does not depend on the order the requests
+    arrived in). Each request is judged by the motion rules and the faults on the occupancy left by
+    the motions before it, then by ``guard`` (no two movers in one cell or in each other's sweep, a
+    moving module is never a pivot; denial ``BUSY``) and by :func:`stays_connected` (denial
+    ``DISCONNECTS``). At the end of the round every module whose contacts changed hears
+    ``NeighbourChanged`` once, then each mover ``MotionDone``. With ``verify`` the world also checks,
+    after every round, that no two motions of the round conflicted and that the structure is connected.
+    """
+
+    def __init__(
+        self, transport: Transport, world: World, guard: MotionGuard, rule: str = DEFAULT_RULE, verify: bool = False
+    ) -> None:
+        if motion_rules(rule).variant.start_rule is not None:
+            raise ValueError(f"rule {rule!r} is a graph-building variant, not a physical motion rule")
+        self.world = world
+        self.guard = guard
+        self.rule = rule
+        self.verify = verify
+        self.dead: set[int] = {f.module for f in world.faults if isinstance(f, DeadModule)}
+        self.live: frozenset[int] = frozenset(world.ids) - self.dead
+        self.ready: set[int] = set()
+        self.running = False
+        self.tally = RoundTally()
+        self.moved: list[Motion] = []  # the motions of the last round, in the order carried out
+        self._pending: list[MotionRequest] = []
+        self.endpoint = transport.endpoint(WORLD_ID, self.handle)
+
+    def _send(self, msg: Message) -> None:
+        self.endpoint.send(msg)
+
+    def start(self) -> None:
+        """Tell every live module its contacts, the lattice size and its broken connectors."""
+        grid = self.world.grid.size
+        for module in sorted(self.live):
+            self._send(contacts_message(self.world, module, self.endpoint.envelope(module)))
+            mask = broken_mask(self.world.cell_of(module), self.world.resolved_faults)
+            self._send(RunControl(RunCommand.START, None, 0, grid, mask, **self.endpoint.envelope(module)))
+        self.running = True
+
+    def shutdown(self) -> None:
+        self.running = False
+        for module in sorted(self.live):
+            self._send(RunControl(RunCommand.SHUTDOWN, **self.endpoint.envelope(module)))
+
+    def handle(self, msg: Message) -> None:
+        if isinstance(msg, MotionRequest):
+            self._pending.append(msg)
+        elif isinstance(msg, Hello) and msg.role is Role.MODULE and msg.sender in self.live:
+            self.ready.add(msg.sender)
+
+    @property
+    def pending(self) -> int:
+        """Motion requests waiting for the end of the round."""
+        return len(self._pending)
+
+    def end_round(self) -> list[Motion]:
+        """Carry out the round's motions; returns them in the order they were carried out."""
+        requests = sorted(self._pending, key=lambda m: m.sender)
+        self._pending.clear()
+        self.tally.rounds += 1
+        world = self.world
+        moved: list[Motion] = []
+        for msg in requests:
+            module = msg.sender
+            self.tally.requests += 1
+            verdict = (
+                judge_motion(world, self.rule, module, msg.target, msg.pivot)
+                if self.running and module in self.live
+                else DenyReason.NOT_RUNNING
+            )
+            if isinstance(verdict, Motion) and not self.guard.claim_motion(verdict):
+                verdict = DenyReason.BUSY
+            elif isinstance(verdict, Motion) and not stays_connected(world, module):
+                self.guard.release(module)
+                verdict = DenyReason.DISCONNECTS
+            if isinstance(verdict, DenyReason):
+                self.tally.denials[verdict.name] += 1
+                self._send(MotionDeny(msg.seq, verdict, **self.endpoint.envelope(module)))
+                continue
+            world.apply(verdict)
+            moved.append(verdict)
+        for motion in moved:
+            self.guard.release(motion.module)
+        if self.verify:
+            self._check(moved)
+        touched = {m for v in moved for c in (v.source, v.target) for n in neighbours(c) if (m := world.module_at(n))}
+        touched |= {v.module for v in moved}
+        for module in sorted(touched & self.live):
+            self._send(contacts_message(world, module, self.endpoint.envelope(module)))
+        seq = {msg.sender: msg.seq for msg in requests}
+        for motion in moved:
+            orientation = world.module(motion.module).orientation
+            self._send(MotionDone(seq[motion.module], motion.target, orientation, **self.endpoint.envelope(motion.module)))
+        self.tally.motions += len(moved)
+        self.moved = moved
+        return moved
+
+    def _check(self, moved: list[Motion]) -> None:
+        """Count what the guard should have excluded: two motions of the round sharing a cell, or a moving pivot."""
+        held: dict[Cell, int] = {}
+        for motion in moved:
+            for cell in (motion.source, motion.target):
+                if cell in held and held[cell] != motion.module:
+                    self.tally.collisions += 1
+                held[cell] = motion.module
+        self.tally.collisions += sum(1 for m in moved if held.get(m.pivot, m.module) != m.module)
+        if not is_connected(self.world):
+            self.tally.disconnected += 1

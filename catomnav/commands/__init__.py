@@ -1,5 +1,5 @@
 """Sub-commands of ``catomnav``; each module has ``register(subparsers)`` and a ``run(args)``."""
 
-from . import astar, evaluate, fault_curves, finetune, launch, motions, policy, render, scenario, train
+from . import astar, compare, evaluate, fault_curves, finetune, launch, motions, policy, render, scenario, train
 
-COMMANDS = (motions, astar, scenario, render, train, finetune, evaluate, fault_curves, policy, launch)
+COMMANDS = (motions, astar, scenario, render, train, finetune, evaluate, fault_curves, policy, launch, compare)

@@ -11,6 +11,7 @@ from ..console import EXIT_FAILED, EXIT_OK, EXIT_RUNTIME, UsageError, cell_argum
 from ..console import stderr as err_console
 from ..console import stdout as out_console
 from ..launch import TRANSPORTS, LaunchConfig, Launcher, LaunchError, LaunchResult
+from ..modules.gather_navigator import METHODS, PilotSettings
 from ..policies.numpy_policy import PolicyFileError
 from ..sim.fault_model import FAULT_KINDS, PROTOCOLS
 from ..sim.observation import LayoutMismatchError
@@ -52,6 +53,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--faults", type=int, default=0, metavar="K", help="faults drawn for the run (default: 0)")
     p.add_argument("--kind", choices=FAULT_KINDS, default="connector", help="fault kind (default: connector)")
     p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="faults on the A* path (default) or anywhere")
+    p.add_argument(
+        "--mid-episode", type=float, default=0.0, metavar="P", help="probability that a fault appears on the way (default: 0)"
+    )
+    p.add_argument(
+        "--method",
+        choices=METHODS,
+        default="rl",
+        help="the mobile Catom's strategy: the learned policy (default), or a baseline of `catomnav compare`",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the goal and fault draws (default: 0)")
     p.add_argument("--max-steps", type=int, default=50, help="motion attempts allowed (default: 50)")
     p.add_argument("--timeout", type=float, default=120.0, metavar="S", help="seconds allowed for the run (default: 120)")
@@ -74,9 +84,11 @@ def config_of(args: argparse.Namespace) -> LaunchConfig:
             faults=args.faults,
             kind=args.kind,
             protocol=args.protocol,
+            mid_episode=args.mid_episode,
             seed=args.seed,
             max_steps=args.max_steps,
             timeout=args.timeout,
+            pilot=PilotSettings(args.method),
         )
     except ValueError as error:
         raise UsageError(str(error)) from None
@@ -114,6 +126,7 @@ def print_table(result: LaunchResult) -> None:
     decision = data["decision_ms"]
     rows = [
         ("scenario", result.scenario),
+        ("method", result.method),
         ("transport", f"{result.transport}, {result.processes} process(es)"),
         ("goal", cell_key(result.goal)),
         ("success", f"{result.success} ({result.reason})"),
@@ -126,6 +139,7 @@ def print_table(result: LaunchResult) -> None:
         ("  world", messages["world"]),
         *((f"    {kind}", n) for kind, n in messages["by_kind"].items()),
         ("bytes", messages["bytes"]),
+        ("message rounds", result.rounds),
         ("start-up (s)", f"{result.startup_s:.2f}"),
         ("decision (ms, mean / max)", f"{decision['mean']} / {decision['max']}" if decision["count"] else None),
         ("wall time (s)", f"{result.wall_s:.2f}"),

@@ -48,6 +48,7 @@ EXPECTED_KINDS = {
     "GatherReply",
     "LightRequest",
     "LightGrant",
+    "LightRelease",
     "FreeToRotate",
     "Coordinate",
     "CoordinateBack",

@@ -125,3 +125,11 @@ def test_truncated_after_the_step_limit():
         if terminated:
             pytest.skip("episode ended before the limit")
     assert truncated
+
+
+def test_environment_is_registered_with_gymnasium():
+    import gymnasium as gym
+
+    env = gym.make("catomnav/Navigate-v0", scenario="paper-3mm", max_steps=20)
+    _, info = env.reset(seed=0)
+    assert info["goal"] in env.unwrapped.goals and env.spec.max_episode_steps is None

@@ -1,0 +1,180 @@
+"""``catomnav compare``: the learned firmware against gather-graph A*, local repair and oracle A*, by messages."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from rich.progress import Progress
+
+from ..compare import STARTS, CompareConfig, run_compare
+from ..console import EXIT_OK, EXIT_RUNTIME, UsageError, error_line, print_json, stderr, stdout, table
+from ..launch import TRANSPORTS, LaunchError
+from ..modules.gather_navigator import METHODS
+from ..policies.numpy_policy import PolicyFileError
+from ..sim.fault_model import FAULT_KINDS, PROTOCOLS
+from ..sim.observation import LayoutMismatchError
+from ..sim.scenarios import get_scenario
+from .launch import processes_argument
+
+
+def _names(text: str) -> list[str]:
+    return [t for t in text.split(",") if t]
+
+
+def _counts(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in _names(text)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of integers") from None
+    if not values or min(values) < 0:
+        raise argparse.ArgumentTypeError("fault counts must be integers >= 0")
+    return values
+
+
+def _methods(text: str) -> list[str]:
+    methods = _names(text)
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise argparse.ArgumentTypeError(f"unknown method(s) {', '.join(unknown) or text!r}; known: {', '.join(METHODS)}")
+    return methods
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="run the learned firmware and the gather-graph A* baselines on the same episodes; messages, success, latency",
+        description="Draw episodes once per scenario and fault level (same goals, same faults for every method) and run"
+        " each through the firmware: rl (the learned policy, local views only), gather-astar (flood a gather through"
+        " the structure, every Catom answers with its cell and connectors, relayed hop by hop; plan with A*; gather"
+        " again after a denial), local-repair (after a denial gather only around the mover and repair the plan) and"
+        " oracle (global knowledge, no messages). Prints per method and fault level the success rate, mean motions,"
+        " module-to-module messages and bytes per navigation and message rounds (in memory). Several scenarios"
+        " (--scenario paper-3mm,scaffold-2x2x2,scaffold-3x3x3) show how each method's cost grows with the scaffold.",
+    )
+    p.add_argument(
+        "--scenario",
+        type=_names,
+        default=["paper-3mm"],
+        metavar="NAME[,NAME...]",
+        help="scenario(s), comma-separated, e.g. paper-3mm,scaffold-2x2x2,scaffold-3x3x3 (default: paper-3mm)",
+    )
+    p.add_argument("--faults", type=_counts, default=[0, 1, 2, 3], metavar="K,...", help="fault counts (default: 0,1,2,3)")
+    p.add_argument("--kind", choices=(*FAULT_KINDS, "mixed"), default="connector", help="fault kind (default: connector)")
+    p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="faults on the A* path (default) or anywhere")
+    p.add_argument(
+        "--mid-episode",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="probability that a fault appears on the way (after some motions) instead of at the start (default: 0)",
+    )
+    p.add_argument("--episodes", type=int, metavar="N", help="episodes per scenario and fault level (default: one per goal)")
+    p.add_argument(
+        "--methods", type=_methods, default=list(METHODS), metavar="M,...", help=f"methods (default: {','.join(METHODS)})"
+    )
+    p.add_argument(
+        "--start",
+        choices=STARTS,
+        default="auto",
+        help="the scenario's start (fixed), random starts among its goals (goals), or auto: fixed for paper-3mm,"
+        " goals for generated scaffolds (default)",
+    )
+    p.add_argument("--transport", choices=TRANSPORTS, default="memory", help="memory (default) or zenoh")
+    p.add_argument(
+        "--processes", type=processes_argument, metavar="per-catom|N", help="Zenoh only: Catom processes (default: per-catom)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the episode and fault draws (default: 0)")
+    p.add_argument("--policy", default="default", help="the rl method's policy: policy.npz, a run directory, or 'default'")
+    p.add_argument("--max-steps", type=int, default=50, help="motion attempts allowed per navigation (default: 50)")
+    p.add_argument("--gather-radius", type=int, metavar="HOPS", help="hops a gather travels (default: the whole structure)")
+    p.add_argument("--repair-radius", type=int, default=1, metavar="HOPS", help="local-repair's gather radius (default: 1)")
+    p.add_argument("--timeout", type=float, default=120.0, metavar="S", help="seconds allowed per run (default: 120)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--plot", metavar="OUT.png", help="write messages and success against faults (and against scaffold size)")
+    p.set_defaults(run=run)
+
+
+def config_of(args: argparse.Namespace) -> CompareConfig:
+    for name in args.scenario:
+        get_scenario(name)  # an unknown name is the user's error (exit 2)
+    if args.timeout <= 0:
+        raise UsageError("--timeout must be positive")
+    try:
+        return CompareConfig(
+            scenarios=tuple(args.scenario),
+            faults=tuple(args.faults),
+            kind=args.kind,
+            protocol=args.protocol,
+            mid_episode=args.mid_episode,
+            episodes=args.episodes,
+            methods=tuple(args.methods),
+            start=args.start,
+            transport=args.transport,
+            processes=args.processes,
+            seed=args.seed,
+            policy=args.policy,
+            max_steps=args.max_steps,
+            gather_radius=args.gather_radius,
+            repair_radius=args.repair_radius,
+            timeout=args.timeout,
+        )
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    config = config_of(args)
+    try:
+        with Progress(console=stderr, transient=True) as progress:
+            task = progress.add_task("comparing", total=None)
+
+            def show(done: int, total: int, what: str) -> None:
+                progress.update(task, completed=done, total=total, description=what)
+
+            data = run_compare(config, show)
+    except (PolicyFileError, LayoutMismatchError) as error:
+        raise UsageError(str(error)) from None
+    except LaunchError as error:
+        error_line("compare", str(error))
+        return EXIT_RUNTIME
+    if args.plot:
+        from ..plots import plot_compare
+
+        plot_compare(data["rows"], args.plot, title=f"{config.kind} faults, {config.protocol}")
+    if args.json:
+        print_json(data)
+    else:
+        print_table(data["rows"])
+        if args.plot:
+            stdout.print(f"wrote {args.plot}")
+    return EXIT_OK
+
+
+def _cell(value: Any, digits: int = 1) -> str | None:
+    return None if value is None else f"{value:.{digits}f}"
+
+
+def print_table(rows: list[dict[str, Any]]) -> None:
+    """One line per method and fault level, with its messages against the learned firmware's (x rl)."""
+    rl = {(r["scenario"], r["faults"]): r["mean_messages"] for r in rows if r["method"] == "rl"}
+    shown = []
+    for r in rows:
+        base = rl.get((r["scenario"], r["faults"]))
+        ratio = r["mean_messages"] / base if base and r["mean_messages"] is not None else None
+        shown.append(
+            (
+                r["scenario"],
+                r["faults"],
+                r["method"],
+                f"{r['episodes']} (+{r['unreachable']})",
+                None if r["success_rate"] is None else f"{r['success_rate']:.1%}",
+                _cell(r["mean_motions"], 2),
+                _cell(r["mean_messages"]),
+                _cell(r["mean_bytes"], 0),
+                _cell(r["mean_rounds"]),
+                _cell(ratio, 2),
+            )
+        )
+    columns = ["scenario", "faults", "method", "episodes (unreachable)", "success", "motions", "messages", "bytes", "rounds"]
+    stdout.print(table("per navigation (module-to-module messages and bytes)", [*columns, "messages / rl"], shown))

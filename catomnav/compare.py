@@ -1,0 +1,194 @@
+"""The comparison harness: the learned firmware against the gather-graph A* baselines, on the same episodes.
+
+For each scenario and fault level, :func:`compare_episodes` draws the episodes once: start and goal
+(the scenario's start and its goals in turn for ``paper-3mm``, the paper's protocol; random pairs of
+a generated scaffold's goals otherwise), the faults present at the start and those appearing on the
+way. Every method then runs every episode through the firmware (``catomnav.launch``: the world
+authority and one firmware actor per Catom, in memory or over Zenoh), so that all of them meet the
+same goals and the same faults, and every message is counted by the transport.
+
+Per method and fault level a row gives the success rate, the mean motions of the successful runs,
+and per navigation (successful or not) the module-to-module messages and their bytes and, in
+memory, the message rounds from START to the mover's STOP (latency; Zenoh has no rounds, the column
+is then None). Episodes whose goal cannot be reached once every fault of their schedule is present
+are counted apart (``unreachable``) and left out of every mean: no method could be sure to succeed.
+
+The same seed gives the same episodes, and the same table on both transports except for two things
+the order of arrival decides over Zenoh: the bytes of a gather (each record travels up its depth in
+the echo tree, see ``catomnav.modules.gather_navigator``) and the rounds (not measured there).
+Message counts do not depend on it.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .launch import TRANSPORTS, Episode, LaunchConfig, Launcher, LaunchResult, lease_ms
+from .modules.gather_navigator import METHODS, PilotSettings
+from .policies.evaluation import episode_options
+from .policies.numpy_policy import DEFAULT_POLICY, NumpyPolicy, load_policy
+from .sim.fault_model import FAULT_KINDS, PROTOCOLS, FaultModel, FaultSchedule
+from .sim.navigation_env import NavigationEnv
+from .sim.scenarios import get_scenario
+
+STARTS = ("auto", "fixed", "goals")
+Progress = Callable[[int, int, str], None]  # (runs done, runs in all, what runs now)
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """What to compare. ``episodes`` per scenario and fault level (None: one per goal of the scenario);
+    ``start``: ``fixed`` (the scenario's start), ``goals`` (random start among the goals), or ``auto``
+    (fixed for ``paper-3mm``, goals for the generated scaffolds)."""
+
+    scenarios: tuple[str, ...] = ("paper-3mm",)
+    faults: tuple[int, ...] = (0, 1, 2, 3)
+    kind: str = "connector"
+    protocol: str = "on-path"
+    mid_episode: float = 0.0
+    episodes: int | None = None
+    methods: tuple[str, ...] = METHODS
+    start: str = "auto"
+    transport: str = "memory"
+    processes: int | None = None
+    seed: int = 0
+    policy: str = DEFAULT_POLICY
+    max_steps: int = 50
+    gather_radius: int | None = None
+    repair_radius: int = 1
+    timeout: float = 120.0
+
+    def __post_init__(self) -> None:
+        checks = [
+            (bool(self.scenarios), "give at least one scenario"),
+            (bool(self.faults) and min(self.faults) >= 0, "fault counts must be >= 0"),
+            (self.kind in (*FAULT_KINDS, "mixed"), f"fault kind must be one of {', '.join(FAULT_KINDS)} or mixed"),
+            (self.protocol in PROTOCOLS, f"fault protocol must be one of {', '.join(PROTOCOLS)}"),
+            (bool(self.methods) and set(self.methods) <= set(METHODS), f"methods must be among {', '.join(METHODS)}"),
+            (self.start in STARTS, f"start must be one of {', '.join(STARTS)}"),
+            (self.episodes is None or self.episodes >= 1, "episodes must be at least 1"),
+            (self.transport in TRANSPORTS, f"transport must be one of {', '.join(TRANSPORTS)}"),
+            (self.processes is None or self.transport == "zenoh", "processes go with the zenoh transport"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+        self.launch_config(self.methods[0], self.scenarios[0])  # the launcher's and the pilot's own checks
+
+    def launch_config(self, method: str, scenario: str) -> LaunchConfig:
+        return LaunchConfig(
+            scenario=scenario,
+            policy=self.policy,
+            transport=self.transport,
+            processes=self.processes,
+            kind=self.kind,
+            protocol=self.protocol,
+            mid_episode=self.mid_episode,
+            seed=self.seed,
+            max_steps=self.max_steps,
+            timeout=self.timeout,
+            pilot=PilotSettings(method, self.gather_radius, self.repair_radius),
+        )
+
+    def start_mode(self, scenario: str) -> str:
+        if self.start != "auto":
+            return self.start
+        return "fixed" if scenario == "paper-3mm" else "goals"
+
+
+def compare_episodes(env: NavigationEnv, config: CompareConfig, count: int) -> tuple[list[Episode], int]:
+    """The episodes of one scenario (``env``) and fault count, and how many of them were unreachable (dropped).
+
+    Starts and goals come from the seed alone, so every fault level has the same ones; the faults
+    from the seed and the count.
+    """
+    pairs = np.random.default_rng(config.seed)
+    draws = np.random.default_rng([config.seed, count])
+    model = FaultModel(count, config.kind, config.protocol, config.mid_episode) if count else None
+    episodes, unreachable = [], 0
+    for k in range(config.episodes or len(env.goals)):
+        goal = env.goals[k % len(env.goals)]
+        start = tuple(episode_options(env, goal, pairs).get("start", env.scenario.start))
+        schedule = model.sample(draws, env.graph, start, goal) if model else FaultSchedule()  # type: ignore[arg-type]
+        if env.graph.distance(start, goal, schedule.all) is None:  # type: ignore[arg-type]
+            unreachable += 1
+            continue
+        episodes.append(Episode(env.scenario, goal, schedule.initial, schedule.appearing, start))  # type: ignore[arg-type]
+    return episodes, unreachable
+
+
+def _mean(values: Sequence[float]) -> float | None:
+    return round(float(np.mean(values)), 4) if len(values) else None
+
+
+def summarise(
+    scenario: str, catoms: int, method: str, faults: int, results: Sequence[LaunchResult], unreachable: int
+) -> dict[str, Any]:
+    """One row of the table (see the module docstring); ``messages_per_motion`` is over all motions made."""
+    m2m = [r.messages["module_to_module"] for r in results]
+    motions = sum(r.motions for r in results)
+    rounds = [r.rounds for r in results]
+    return {
+        "scenario": scenario,
+        "catoms": catoms,
+        "method": method,
+        "faults": faults,
+        "episodes": len(results),
+        "unreachable": unreachable,
+        "success_rate": _mean([float(r.success) for r in results]),
+        "mean_motions": _mean([r.motions for r in results if r.success]),
+        "mean_messages": _mean(m2m),
+        "mean_bytes": _mean([r.messages["bytes_module_to_module"] for r in results]),
+        "mean_rounds": None if None in rounds else _mean(rounds),  # type: ignore[arg-type]
+        "messages_per_motion": round(sum(m2m) / motions, 4) if motions else None,
+        "outcomes": dict(sorted(Counter(r.reason for r in results).items())),
+    }
+
+
+def run_compare(config: CompareConfig, progress: Progress | None = None) -> dict[str, Any]:
+    """Run every method on the same episodes; the JSON of ``catomnav compare`` (``rows`` and what was run).
+
+    ``progress(done, total, what)`` is called before each run; raises ``LaunchError`` if a run cannot complete.
+    """
+    policy: NumpyPolicy = load_policy(config.policy)
+    plan = []
+    for name in config.scenarios:
+        scenario = get_scenario(name)
+        env = NavigationEnv(scenario, start=config.start_mode(name), max_steps=config.max_steps)
+        plan.append((scenario, {count: compare_episodes(env, config, count) for count in config.faults}))
+    total = sum(len(episodes) for _, by_count in plan for episodes, _ in by_count.values()) * len(config.methods)
+    rows, done = [], 0
+    with ExitStack() as stack:
+        hub = None
+        if config.transport == "zenoh":
+            from .messaging.zenoh_transport import ZenohHub
+
+            largest = max(len(s.base_world) for s, _ in plan)
+            hub = stack.enter_context(ZenohHub(lease_ms=lease_ms(config.processes or largest)))
+        for scenario, by_count in plan:
+            for count, (episodes, unreachable) in by_count.items():
+                for method in config.methods:
+                    launch = config.launch_config(method, scenario.name)
+                    results = []
+                    for episode in episodes:
+                        if progress:
+                            progress(done, total, f"{scenario.name}, {count} fault(s), {method}")
+                        results.append(Launcher(launch, hub=hub, episode=episode, policy=policy).run())
+                        done += 1
+                    rows.append(summarise(scenario.name, len(scenario.base_world), method, count, results, unreachable))
+    return {
+        "scenarios": list(config.scenarios),
+        "methods": list(config.methods),
+        "kind": config.kind,
+        "protocol": config.protocol,
+        "mid_episode": config.mid_episode,
+        "transport": config.transport,
+        "seed": config.seed,
+        "rows": rows,
+    }

@@ -1,0 +1,408 @@
+"""The gather-graph A* baselines as firmware: gather the structure hop by hop, plan with A*, replan on denial.
+
+Every Catom runs a :class:`GatherRelay` (the static side of the protocol, next to its answers to
+``NeighbourQuery``). The mobile Catom of a baseline runs a pilot in place of the learned navigator
+(``Catom(pilot=...)``; :func:`pilot_factory` makes one per method):
+
+* ``gather-astar`` (:class:`GatherPilot`): gather the structure (all of it, or ``gather_radius``
+  hops), build the motion graph from the records (``planner.gather_graph``), plan with A*, request
+  the planned motions one by one; when the world denies one (a fault it did not know), gather
+  everything again and replan.
+* ``local-repair``: the same, but after a denial it gathers only ``repair_radius`` hops around itself
+  (the fault is there: the pivot of the denied motion touches the mover), repairs its picture (fresh
+  records replace old ones, a neighbour that stayed silent has died) and replans, in the spirit of
+  D* Lite. What costs here is messages, not search, so the repaired picture is searched again from
+  scratch; the plan is the shortest one on the repaired picture, which is what D* Lite would return.
+* ``oracle`` (:class:`OraclePilot`): global knowledge, no messages. It plans on a replica of the world
+  (every fault included as soon as it exists) before each motion: the lower bound on motions.
+
+The gather is an echo wave (Segall's propagation of information with feedback), over the contacts:
+
+1. the origin sends ``GatherRequest(origin, id, ttl)`` to every module it touches;
+2. a Catom that gets a request of a gather it has not joined joins it: the sender becomes its parent;
+   if ``ttl > 1`` it forwards the request with ``ttl - 1`` to every module it touches but its parent,
+   and waits for an answer from each of them that runs (the transport says who is alive; a dead
+   module runs no firmware, and one that goes away meanwhile is not waited for);
+3. an answer is a ``GatherReply``, or the same gather's request coming the other way: two Catoms
+   that forwarded to each other take each other's request as the answer, so nothing more crosses
+   that link; a request from a Catom it did not forward to (its ttl ran out) it answers at once
+   with an empty reply;
+4. once every awaited answer is in, a Catom sends its parent one ``GatherReply`` holding its own
+   record ``(cell, contacts, broken connectors)`` and every record its answers brought: one reply
+   per link of the tree, carrying that subtree's records.
+
+Each of these sends is one module-to-module hop, counted by the transport. With no radius, every
+link between two live Catoms carries exactly two messages (request and reply along the tree, or two
+crossing requests), and every link from a live Catom into a dead one carries one request: a gather
+costs ``2 |E_live| + |E_live,dead|`` messages whatever the order of arrival. Its bytes depend on the
+tree (each record travels up as many hops as its Catom is deep), hence on the order of arrival; with
+a radius, so does who is reached. A Catom keeps the state of the newest gather of each origin only,
+so duplicates are recognised by request id and older gathers are dropped.
+
+A relay never gives up on a silent live neighbour (its parent could not tell a slow subtree from a
+lost one); the origin does: a gather not complete after ``gather_timeout`` seconds ends the run with
+the outcome ``gather-timeout``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from ..messaging import (
+    WORLD_ID,
+    DenyReason,
+    GatherReply,
+    GatherRequest,
+    MotionDeny,
+    MotionDone,
+    MotionRequest,
+    RunCommand,
+    RunControl,
+)
+from ..messaging.wire import MAX_U16, Record
+from ..planner.astar import MoverSuccessors, astar
+from ..planner.gather_graph import GatheredGraph
+from ..sim.faults import Fault, fault_from_json, fault_to_json
+from ..sim.lattice import Cell, Grid, neighbour
+from ..sim.world import Module, Motion, World
+
+if TYPE_CHECKING:
+    from .firmware import Catom, PilotFactory
+
+METHODS = ("rl", "gather-astar", "local-repair", "oracle")
+WHOLE_STRUCTURE = MAX_U16  # the ttl of a gather without radius: more hops than any structure is deep
+GATHER_TIMEOUT_S = 30.0
+
+
+# --- the static side: every Catom ------------------------------------------------------------------
+
+
+@dataclass
+class _Wave:
+    """One Catom's part in one gather."""
+
+    request_id: int
+    parent: int | None  # None at the origin
+    forwarded: frozenset[int]
+    awaiting: set[int]
+    records: list[Record]
+    done: Callable[[list[Record]], None] | None = None  # the origin's continuation
+    finished: bool = False
+
+
+class GatherRelay:
+    """The gather protocol of one Catom (see the module docstring): it relays others' gathers and runs its own."""
+
+    def __init__(self, catom: Catom) -> None:
+        self.catom = catom
+        self._waves: dict[int, _Wave] = {}  # by origin: the newest gather of each
+        self._last_id = 0
+
+    def gather(self, ttl: int, done: Callable[[list[Record]], None]) -> None:
+        """Gather the records of the Catoms up to ``ttl`` hops away; ``done`` gets them once all are in."""
+        self._last_id += 1
+        self._join(self.catom.node_id, self._last_id, None, ttl, done)
+
+    def _join(
+        self, origin: int, request_id: int, parent: int | None, ttl: int, done: Callable[[list[Record]], None] | None = None
+    ) -> None:
+        catom = self.catom
+        assert catom.cell is not None
+        out_ttl = ttl if parent is None else ttl - 1
+        targets = [m for m in catom.neighbours.values() if m != parent] if out_ttl > 0 else []
+        alive = catom.endpoint.transport.alive()
+        own = [] if parent is None else [(catom.cell, catom.contacts, catom.broken)]
+        wave = _Wave(request_id, parent, frozenset(targets), {m for m in targets if m in alive}, own, done)
+        self._waves[origin] = wave
+        for module in targets:
+            catom.endpoint.send(GatherRequest(origin, request_id, out_ttl, **catom.endpoint.envelope(module)))
+        self._maybe_finish(origin, wave)
+
+    def on_request(self, msg: GatherRequest) -> None:
+        if self.catom.cell is None:
+            return  # not started: it knows nothing to tell
+        wave = self._waves.get(msg.origin)
+        if wave is not None and wave.request_id == msg.request_id:
+            if msg.sender in wave.forwarded:
+                self._answered(msg.origin, wave, msg.sender, ())
+            else:
+                endpoint = self.catom.endpoint
+                endpoint.send(GatherReply(msg.origin, msg.request_id, (), **endpoint.envelope(msg.sender)))
+        elif (wave is None or wave.request_id < msg.request_id) and msg.origin != self.catom.node_id:
+            self._join(msg.origin, msg.request_id, msg.sender, msg.ttl)
+
+    def on_reply(self, msg: GatherReply) -> None:
+        wave = self._waves.get(msg.origin)
+        if wave is not None and wave.request_id == msg.request_id:
+            self._answered(msg.origin, wave, msg.sender, msg.records)
+
+    def on_departed(self, node: int) -> None:
+        """Never wait for a node that went away."""
+        for origin, wave in list(self._waves.items()):
+            self._answered(origin, wave, node, ())
+
+    def _answered(self, origin: int, wave: _Wave, sender: int, records: tuple[Record, ...]) -> None:
+        if wave.finished or sender not in wave.awaiting:
+            return
+        wave.awaiting.discard(sender)
+        wave.records.extend(records)
+        self._maybe_finish(origin, wave)
+
+    def _maybe_finish(self, origin: int, wave: _Wave) -> None:
+        if wave.awaiting or wave.finished:
+            return
+        wave.finished = True
+        records, wave.records = wave.records, []
+        if wave.done is not None:
+            wave.done(records)
+        else:
+            assert wave.parent is not None
+            endpoint = self.catom.endpoint
+            endpoint.send(GatherReply(origin, wave.request_id, tuple(records), **endpoint.envelope(wave.parent)))
+
+
+# --- the mobile side: pilots -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PilotSettings:
+    """Which strategy the mobile Catom runs (``rl``: the learned navigator), and the gather baselines' parameters."""
+
+    method: str = "rl"
+    gather_radius: int | None = None  # hops a gather travels; None: the whole connected structure
+    repair_radius: int = 1  # hops of local-repair's gather after a denial (1: the Catoms the mover touches)
+    gather_timeout: float = GATHER_TIMEOUT_S
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        for name in ("gather_radius", "repair_radius"):
+            value = getattr(self, name)
+            if value is not None and not 1 <= value < WHOLE_STRUCTURE:
+                raise ValueError(f"{name.replace('_', ' ')} must be in 1..{WHOLE_STRUCTURE - 1} hops, got {value}")
+        if self.gather_timeout <= 0:
+            raise ValueError("the gather timeout must be positive")
+
+    def args(self) -> list[str]:
+        """The same settings as options of ``python -m catomnav.modules.host``."""
+        out = ["--method", self.method, "--repair-radius", str(self.repair_radius)]
+        out += ["--gather-timeout", str(self.gather_timeout)]
+        return out if self.gather_radius is None else [*out, "--gather-radius", str(self.gather_radius)]
+
+
+@dataclass(frozen=True)
+class OracleWorld:
+    """What the oracle knows: the world at the start (its faults included) and the faults still to appear."""
+
+    world: World
+    appearing: tuple[tuple[int, Fault], ...] = ()
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "grid": list(self.world.grid.size),
+            "modules": [[m.id, *m.cell] for m in self.world],
+            "faults": [fault_to_json(f) for f in self.world.faults],
+            "appearing": [[when, fault_to_json(f)] for when, f in self.appearing],
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> OracleWorld:
+        modules = [Module(int(i), (int(x), int(y), int(z))) for i, x, y, z in data["modules"]]
+        world = World(Grid(tuple(data["grid"])), modules, [fault_from_json(f) for f in data["faults"]])
+        return cls(world, tuple((int(when), fault_from_json(f)) for when, f in data["appearing"]))
+
+
+def pilot_factory(settings: PilotSettings, oracle: OracleWorld | None = None) -> PilotFactory | None:
+    """How a Catom told to move builds its pilot; None for ``rl`` (the Catom's own learned navigator)."""
+    if settings.method == "rl":
+        return None
+    if settings.method == "oracle":
+        if oracle is None:
+            raise ValueError("the oracle method needs the world (an OracleWorld)")
+        return lambda catom, goal, max_steps: OraclePilot(catom, goal, max_steps, oracle)
+    return lambda catom, goal, max_steps: GatherPilot(catom, goal, max_steps, settings)
+
+
+class _Pilot:
+    """Requests planned motions one at a time; stops at the goal, at the step limit, or without a plan.
+
+    ``steps`` counts attempts (grants and denials), as the world's step budget does; ``outcome`` says
+    why it stopped: ``goal``, ``step-limit``, ``no-path`` (its picture has no way to the goal),
+    ``gather-timeout``.
+    """
+
+    def __init__(self, catom: Catom, goal: Cell, max_steps: int) -> None:
+        self.catom = catom
+        self.goal = goal
+        self.max_steps = max_steps
+        self.steps = 0
+        self.outcome: str | None = None
+        self._seq = 0
+        self._requested: Motion | None = None
+
+    @property
+    def waiting(self) -> bool:
+        return False
+
+    def on_departed(self, node: int) -> None:
+        """Departures matter to the relay, not to the plan."""
+
+    def on_tick(self, now: float) -> None:
+        """Nothing of a plan times out."""
+
+    def _advance(self) -> None:
+        if self.catom.cell == self.goal:
+            self._stop("goal")
+        elif self.max_steps and self.steps >= self.max_steps:
+            self._stop("step-limit")
+        else:
+            self._next()
+
+    def _next(self) -> None:
+        raise NotImplementedError
+
+    def _moved(self, cell: Cell) -> None:
+        raise NotImplementedError
+
+    def _refused(self, motion: Motion) -> None:
+        raise NotImplementedError
+
+    def _request(self, motion: Motion) -> None:
+        self._seq += 1
+        self._requested = motion
+        endpoint = self.catom.endpoint
+        endpoint.send(MotionRequest(self._seq, motion.target, motion.pivot, **endpoint.envelope(WORLD_ID)))
+
+    def _answer(self, msg: MotionDone | MotionDeny) -> Motion | None:
+        """The motion this reply of the world is about, or None if it is not the answer awaited."""
+        if msg.sender != WORLD_ID or msg.seq != self._seq or self._requested is None or self.outcome is not None:
+            return None
+        motion, self._requested = self._requested, None
+        self.steps += 1
+        return motion
+
+    def on_motion_done(self, msg: MotionDone) -> None:
+        if self._answer(msg) is not None:
+            self._moved(msg.cell)
+            self._advance()
+
+    def on_motion_deny(self, msg: MotionDeny) -> None:
+        motion = self._answer(msg)
+        if motion is None:
+            return
+        if msg.reason in (DenyReason.STEP_LIMIT, DenyReason.NOT_RUNNING) or (self.max_steps and self.steps >= self.max_steps):
+            self._stop("step-limit")
+        else:
+            self._refused(motion)
+
+    def _stop(self, outcome: str) -> None:
+        self.outcome = outcome
+        endpoint = self.catom.endpoint
+        endpoint.send(RunControl(RunCommand.STOP, **endpoint.envelope(WORLD_ID)))
+
+
+class GatherPilot(_Pilot):
+    """``gather-astar`` and ``local-repair`` (``settings.method``): gather, plan, move, gather again on a denial."""
+
+    def __init__(self, catom: Catom, goal: Cell, max_steps: int, settings: PilotSettings) -> None:
+        super().__init__(catom, goal, max_steps)
+        assert catom.grid is not None
+        self.settings = settings
+        self.graph = GatheredGraph(catom.grid, catom.node_id, complete=settings.gather_radius is None)
+        self.route: list[Motion] = []
+        self.gathers = 0
+        self._gathering = False
+        self._deadline = 0.0
+
+    @property
+    def waiting(self) -> bool:
+        return self._gathering and self.outcome is None
+
+    def start(self) -> None:
+        self._gather(self.settings.gather_radius, replace=True)
+
+    def on_tick(self, now: float) -> None:
+        if self.waiting and now >= self._deadline:
+            self._gathering = False
+            self._stop("gather-timeout")
+
+    def _gather(self, radius: int | None, replace: bool) -> None:
+        catom = self.catom
+        assert catom.cell is not None
+        asked = [neighbour(catom.cell, d) for d in catom.neighbours]
+        self._gathering = True
+        self._deadline = catom.clock() + self.settings.gather_timeout
+        self.gathers += 1
+        catom.relay.gather(WHOLE_STRUCTURE if radius is None else radius, lambda got: self._gathered(got, replace, asked))
+
+    def _gathered(self, records: list[Record], replace: bool, asked: list[Cell]) -> None:
+        if not self._gathering or self.outcome is not None:
+            return  # given up on meanwhile
+        self._gathering = False
+        heard = {tuple(cell) for cell, _, _ in records}
+        self.graph.learn(records, replace=replace, silent=[c for c in asked if c not in heard])
+        catom = self.catom
+        assert catom.cell is not None
+        self.graph.visit(catom.cell, catom.contacts)
+        plan = self.graph.plan(catom.cell, self.goal)
+        if plan.path is None:
+            self._stop("no-path")
+            return
+        self.route = list(plan.motions)
+        self._advance()
+
+    def _next(self) -> None:
+        if self.route:
+            self._request(self.route[0])
+        else:  # at the frontier of a picture that a gather radius keeps partial: look further from here
+            self._gather(self.settings.gather_radius, replace=False)
+
+    def _moved(self, cell: Cell) -> None:
+        self.graph.visit(cell, self.catom.contacts)
+        self.route.pop(0)
+
+    def _refused(self, motion: Motion) -> None:
+        self.graph.refuse(motion.source, motion.target)
+        self.route = []
+        if self.settings.method == "local-repair":
+            self._gather(self.settings.repair_radius, replace=False)
+        else:
+            self._gather(self.settings.gather_radius, replace=True)
+
+
+class OraclePilot(_Pilot):
+    """Plans on its replica of the world before every motion; the replica's faults appear as the world's do."""
+
+    def __init__(self, catom: Catom, goal: Cell, max_steps: int, oracle: OracleWorld) -> None:
+        super().__init__(catom, goal, max_steps)
+        self.world = oracle.world.copy()
+        self.appearing = oracle.appearing
+        self.motions = 0
+        self.denied: set[tuple[Cell, Cell]] = set()
+
+    def start(self) -> None:
+        self._advance()
+
+    def _next(self) -> None:
+        mover = self.catom.node_id
+        successors = MoverSuccessors(self.world, mover)
+        denied = self.denied
+        plan = astar(self.world.cell_of(mover), self.goal, lambda c: [e for e in successors(c) if (c, e[0]) not in denied])
+        if plan.path is None:
+            self._stop("no-path")
+        else:
+            self._request(plan.motions[0])
+
+    def _moved(self, cell: Cell) -> None:
+        mover = self.world.remove(self.catom.node_id)
+        self.world.add(Module(mover.id, cell, mover.orientation))
+        self.motions += 1
+        for when, fault in self.appearing:
+            if when == self.motions:
+                self.world.add_fault(fault)
+
+    def _refused(self, motion: Motion) -> None:
+        self.denied.add((motion.source, motion.target))
+        self._advance()
