@@ -151,12 +151,13 @@ def summarise(
     }
 
 
-def run_compare(config: CompareConfig, progress: Progress | None = None) -> dict[str, Any]:
+def run_compare(config: CompareConfig, progress: Progress | None = None, policy: NumpyPolicy | None = None) -> dict[str, Any]:
     """Run every method on the same episodes; the JSON of ``catomnav compare`` (``rows`` and what was run).
 
-    ``progress(done, total, what)`` is called before each run; raises ``LaunchError`` if a run cannot complete.
+    ``progress(done, total, what)`` is called before each run; ``policy``: ``config.policy`` already loaded.
+    Raises ``LaunchError`` if a run cannot complete.
     """
-    policy: NumpyPolicy = load_policy(config.policy)
+    policy = policy or load_policy(config.policy)
     plan = []
     for name in config.scenarios:
         scenario = get_scenario(name)

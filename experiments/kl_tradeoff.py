@@ -40,7 +40,8 @@ def mean_kl(reference: NumpyPolicy, policy: NumpyPolicy, env: NavigationEnv) -> 
         return logits - np.log(np.exp(logits).sum(axis=1, keepdims=True))
 
     ref, mine = log_probs(reference), log_probs(policy)
-    terms = np.where(masks, np.exp(ref) * (ref - mine), 0.0)
+    with np.errstate(invalid="ignore"):  # masked actions: -inf - -inf, discarded by the where
+        terms = np.where(masks, np.exp(ref) * (ref - mine), 0.0)
     return float(terms.sum(axis=1).mean())
 
 

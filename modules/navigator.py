@@ -9,6 +9,7 @@ firmware builds the view from its neighbours' replies and carries the decision o
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from typing import Protocol
 
 import numpy as np
@@ -31,8 +32,17 @@ class Policy(Protocol):
 class Navigator:
     """One episode from ``start`` to ``goal`` with at most ``max_steps`` attempts (0: no limit)."""
 
-    def __init__(self, policy: Policy, start: Cell, goal: Cell, max_steps: int, rule: str = DEFAULT_RULE) -> None:
+    def __init__(
+        self,
+        policy: Policy,
+        start: Cell,
+        goal: Cell,
+        max_steps: int,
+        rule: str = DEFAULT_RULE,
+        allowed: Collection[Cell] | None = None,
+    ) -> None:
         self.policy = policy
+        self.allowed = allowed  # None: anywhere; else only motions into these cells are offered
         self.observer = Observer(policy.layout.name)
         self.rules = motion_rules(rule)
         self.memory = NavigationMemory(start, goal)
@@ -51,6 +61,8 @@ class Navigator:
     def decide(self, view: LocalView) -> BelievedMotion | None:
         """The motion the policy picks in ``view`` (of the Catom's current cell), or None when no choice is left."""
         believed = view.believed_motions(self.rules)
+        if self.allowed is not None:
+            believed = [m for m in believed if m.target in self.allowed]
         choices, obs = self.memory.question(self.observer, believed, self.observer.occupancy(view))
         if not choices.mask.any():
             return None

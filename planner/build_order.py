@@ -9,8 +9,8 @@ code replays hand-written tables for this; here a depth-first search finds a :cl
 * a lone Catom often cannot make a horizontal hop (the porous scaffold offers it no pivot on the
   way), so the first Catoms of the unit may park as *bridges* that the others pivot on; once the
   others are through, the bridges leave in an order in which each still finds a way (``unwind``);
-* a dismantle leaves the source cells in an order where every Catom can get out and the Catoms
-  left behind stay attached to the structure;
+* a dismantle leaves the source cells in an order where every Catom can get out and the structure
+  stays in one piece each time one leaves (other units' Catoms count as they stand);
 * a build takes the 10 frame cells in an order where every cell can still be reached once the
   earlier ones are occupied (the placed Catoms are pivots for the next ones).
 
@@ -24,16 +24,18 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Protocol
 
-from ..sim.lattice import Cell, neighbours, world_position
+from ..sim.lattice import Cell, connected_without, world_position
 from ..sim.motion_rules import DEFAULT_RULE, EMPTY, OCCUPIED, MotionRules, motion_rules
 from ..sim.world import StateArray
 
 MAX_BRIDGES = 3
 BRANCHING = 30  # candidate cells tried per choice, best first
-BUDGET = 4000  # reachability searches per plan before the search gives up
+BUDGET = 2000  # reachability searches per plan (its checks included) before the search gives up
 
 Reach = dict[Cell, int]  # reachable cell -> number of motions
 
@@ -120,10 +122,13 @@ def reachable(
     start: Cell,
     region: frozenset[Cell],
     blocked: frozenset[tuple[Cell, Cell]] = frozenset(),
+    refill: bool = False,
 ) -> Reach:
     """Cells of ``region`` that one Catom in ``start`` reaches, the others static (``start`` is read as empty).
 
-    ``blocked`` motions (source, target) are known to fail (a fault the Catom ran into).
+    ``blocked`` motions (source, target) are known to fail (a fault the Catom ran into). With
+    ``refill`` the start cell is taken again as soon as the Catom has left it (the next Catom of a
+    stream arrives there), so only the first motion may count on it being empty.
     """
     index = states.index(start)
     before = states.flat[index]
@@ -133,6 +138,8 @@ def reachable(
         frontier = deque([start])
         while frontier:
             cell = frontier.popleft()
+            if refill and cell != start:
+                states.flat[index] = OCCUPIED
             x, y, z = cell
             p = z & 1
             targets = rules.target_offsets[p]
@@ -196,6 +203,161 @@ class _GiveUp(Exception):
 
 
 @dataclass
+class Budget:
+    """Reachability searches a plan may still spend (nested checks spend from the same budget)."""
+
+    left: int
+
+    def spend(self, n: int = 1) -> None:
+        self.left -= n
+        if self.left < 0:
+            raise _GiveUp
+
+
+class Phase(StrEnum):
+    """When a plan's ``check`` is asked: a bridge was placed, the passers start (or one took a final cell), a bridge left."""
+
+    PLACING = "placing"
+    PASSING = "passing"
+    UNWINDING = "unwinding"
+
+
+class Check(Protocol):
+    """What must stay possible while a plan runs, asked at each stage of the search.
+
+    ``taken`` is the cell a Catom just took (a bridge, or a final cell), ``bridges`` the plan's
+    bridges so far; ``states`` is the search's occupancy and must be left as it was found; every
+    reachability search the check makes is paid from ``budget``.
+    """
+
+    @property
+    def region(self) -> frozenset[Cell]:
+        """The cells whose occupancy the check reads (besides the task's own)."""
+        ...
+
+    def key(self, origin: Cell) -> tuple:
+        """What sets this check apart, relative to ``origin`` (for :class:`PlanCache`)."""
+        ...
+
+    def __call__(
+        self, phase: Phase, states: StateArray, taken: Cell | None, bridges: tuple[Cell, ...], budget: Budget
+    ) -> bool: ...
+
+
+def _relative(cells: Sequence[Cell], origin: Cell) -> tuple[Cell, ...]:
+    return tuple((c[0] - origin[0], c[1] - origin[1], c[2] - origin[2]) for c in cells)
+
+
+@dataclass(frozen=True)
+class Upstream:
+    """The hop before, still under way while this one starts: a :class:`Check` that its Catoms still get through.
+
+    ``parked`` are its bridges still standing, in the order they will leave; ``passing`` whether
+    Catoms of it are still to come through its entry. While this hop places its bridges and lets
+    its first Catoms pass, the upstream Catoms must still reach the upstream exit (this hop's
+    entry), and each new cell must be reachable with the upstream bridges standing; this hop's
+    passage must work with the upstream bridges standing, and as each of them leaves.
+    """
+
+    task: StreamTask
+    parked: tuple[Cell, ...]
+    passing: bool
+    downstream: StreamTask
+    rule: str = DEFAULT_RULE
+
+    @property
+    def region(self) -> frozenset[Cell]:
+        return self.task.region
+
+    def key(self, origin: Cell) -> tuple:
+        return ("upstream", _relative([self.task.entry or self.task.origin, *self.parked], origin), self.passing)
+
+    def __call__(
+        self, phase: Phase, states: StateArray, taken: Cell | None, bridges: tuple[Cell, ...], budget: Budget
+    ) -> bool:
+        if phase is Phase.UNWINDING:
+            return True  # this hop's bridges leave once the upstream is through
+        rules = motion_rules(self.rule)
+        up, down = self.task, self.downstream
+        assert down.entry is not None
+
+        def reaches(start: Cell, goal: Cell | None, task: StreamTask, refill: bool = False) -> bool:
+            budget.spend()
+            return goal in reachable(states, rules, start, task.region, refill=refill)
+
+        for cell in self.parked:
+            states.set(cell, OCCUPIED)
+        try:
+            if taken is not None:
+                states.set(taken, EMPTY)
+                reached = reaches(down.entry, taken, down, refill=True)
+                states.set(taken, OCCUPIED)
+                if not reached:
+                    return False
+            if self.passing and up.entry is not None and not reaches(up.entry, up.exit, up):
+                return False
+            for cell in self.parked:  # each leaves in turn, the later ones still standing
+                states.set(cell, EMPTY)
+                if not reaches(cell, up.exit, up):
+                    return False
+            if phase is Phase.PASSING and taken is None and down.exit is not None:
+                for k in range(len(self.parked) + 1):
+                    for j, cell in enumerate(self.parked):
+                        states.set(cell, OCCUPIED if j >= k else EMPTY)
+                    if not reaches(down.entry, down.exit, down, refill=True):
+                        return False
+            return True
+        finally:
+            for cell in self.parked:
+                states.set(cell, EMPTY)
+
+
+@dataclass(frozen=True)
+class Lookahead:
+    """A :class:`Check` that the next hop still has a plan once this hop's bridges stand (and ``inner`` holds).
+
+    A hop's bridges may stand in the next MM's box, where they can close the next hop's way; so
+    once a candidate plan's bridges are all placed, the next hop is searched with them as its
+    :class:`Upstream` (a small budget: most situations are answered at once).
+    """
+
+    task: StreamTask
+    after: StreamTask
+    inner: Upstream | None = None
+    rule: str = DEFAULT_RULE
+    budget: int = 300
+
+    @property
+    def region(self) -> frozenset[Cell]:
+        return self.after.region | (self.inner.region if self.inner else frozenset())
+
+    def key(self, origin: Cell) -> tuple:
+        return ("lookahead", _relative([self.after.origin], origin), self.inner.key(origin) if self.inner else ())
+
+    def __call__(
+        self, phase: Phase, states: StateArray, taken: Cell | None, bridges: tuple[Cell, ...], budget: Budget
+    ) -> bool:
+        if self.inner is not None and not self.inner(phase, states, taken, bridges, budget):
+            return False
+        if phase is not Phase.PASSING or taken is not None:
+            return True
+        work = states.copy()
+        for cell in bridges:
+            work.set(cell, EMPTY)
+        for cell in self.task.sources:
+            work.set(cell, EMPTY)
+        upstream = Upstream(self.task, bridges, True, self.after, self.rule)
+        nested = Budget(min(self.budget, budget.left))
+        try:
+            found = plan_stream(work, self.after, rule=self.rule, check=upstream, budget=nested, max_bridges=2)
+        finally:
+            budget.spend(min(self.budget, budget.left) - max(nested.left, 0))
+        return found is not None
+
+
+
+
+@dataclass
 class _Search:
     """One depth-first search for a plan with a given number of bridges."""
 
@@ -203,45 +365,29 @@ class _Search:
     rules: MotionRules
     task: StreamTask
     n_bridges: int
-    check: Callable[[StateArray], bool] | None
-    budget: int
+    check: Check | None
+    budget: Budget
     dynamic: set[Cell] = field(default_factory=set)  # unit cells occupied in the working states
     failed: set[tuple] = field(default_factory=set)
 
     def reach(self, start: Cell) -> Reach:
-        self.budget -= 1
-        if self.budget < 0:
-            raise _GiveUp
-        return reachable(self.states, self.rules, start, self.task.region)
+        self.budget.spend()
+        refill = start == self.task.entry  # the next Catom arrives behind this one
+        return reachable(self.states, self.rules, start, self.task.region, refill=refill)
 
     def set(self, cell: Cell, occupied: bool) -> None:
         self.states.set(cell, OCCUPIED if occupied else EMPTY)
         (self.dynamic.add if occupied else self.dynamic.discard)(cell)
 
-    def attached(self) -> bool:
-        """Every unit Catom still touches the rest of the structure through occupied cells."""
-        states, dynamic = self.states, self.dynamic
-        settled: set[Cell] = set()
-        for start in dynamic:
-            if start in settled:
-                continue
-            seen, frontier, anchored = {start}, [start], False
-            while frontier and not anchored:
-                for n in neighbours(frontier.pop()):
-                    if n in seen or states.get(n) != OCCUPIED:
-                        continue
-                    if n not in dynamic:
-                        anchored = True
-                        break
-                    seen.add(n)
-                    frontier.append(n)
-            if not anchored:
-                return False
-            settled |= seen
-        return True
+    def occupied(self, cell: Cell) -> bool:
+        return self.states.get(cell) == OCCUPIED
 
-    def admissible(self) -> bool:
-        return self.attached() and (self.check is None or self.check(self.states))
+    def may_leave(self, cell: Cell) -> bool:
+        """The structure stays in one piece without the Catom in ``cell`` (other units' Catoms included)."""
+        return connected_without(cell, self.occupied)
+
+    def admissible(self, phase: Phase, bridges: tuple[Cell, ...], taken: Cell | None = None) -> bool:
+        return self.check is None or self.check(phase, self.states, taken, bridges, self.budget)
 
     def run(self) -> StreamPlan | None:
         task = self.task
@@ -259,10 +405,7 @@ class _Search:
             return [(task.entry, self.reach(task.entry))]
         out = []
         for cell in remaining:
-            self.set(cell, False)
-            ok = self.attached()
-            self.set(cell, True)
-            if ok:
+            if self.may_leave(cell):
                 found = self.reach(cell)
                 if len(found) > 1:
                     out.append((cell, found))
@@ -285,6 +428,9 @@ class _Search:
             return self.unwind(bridges, list(bridges), (), order, taken, finals)
         key = self.key(k, bridges)
         if key in self.failed:
+            return None
+        if k == self.n_bridges and not self.admissible(Phase.PASSING, bridges):
+            self.failed.add(key)
             return None
         demand = task.exit if task.exit is not None else None
         for origin, found in self.origins(remaining, demand):
@@ -328,7 +474,8 @@ class _Search:
         if goal != task.exit:
             self.set(goal, True)
         try:
-            if not self.admissible():
+            phase = Phase.PLACING if is_bridge else Phase.PASSING
+            if goal != task.exit and not self.admissible(phase, bridges + (goal,) if is_bridge else bridges, goal):
                 return None
             if not is_bridge and task.exit is not None and task.entry is not None:
                 # every further arrival meets the same cells: one check covers them all
@@ -364,6 +511,8 @@ class _Search:
         if key in self.failed:
             return None
         for bridge in sorted(parked, key=lambda c: _distance(c, task.exit or finals[0])):
+            if not self.may_leave(bridge):
+                continue
             found = self.reach(bridge)
             goals = [task.exit] if task.exit in found else [] if task.exit is not None else [f for f in finals if f in found]
             for goal in goals[:BRANCHING]:
@@ -371,7 +520,7 @@ class _Search:
                 if goal != task.exit:
                     self.set(goal, True)
                 try:
-                    if self.admissible():
+                    if self.admissible(Phase.UNWINDING, bridges, None if goal == task.exit else goal):
                         result = self.unwind(
                             bridges,
                             [b for b in parked if b != bridge],
@@ -395,30 +544,26 @@ def plan_stream(
     task: StreamTask,
     *,
     rule: str = DEFAULT_RULE,
-    check: Callable[[StateArray], bool] | None = None,
+    check: Check | None = None,
     max_bridges: int = MAX_BRIDGES,
-    budget: int = BUDGET,
+    budget: int | Budget = BUDGET,
 ) -> StreamPlan | None:
     """A plan for ``task`` on the occupancy ``states`` (the unit's own moving Catoms not in it), fewest bridges first.
 
-    ``check`` is asked about every intermediate occupancy (what must stay possible meanwhile, e.g. the
-    previous hop's last Catoms getting through). ``states`` is restored before returning. None when
-    no plan with up to ``max_bridges`` bridges is found within ``budget`` reachability searches.
+    ``check`` is asked about the intermediate occupancies (what must stay possible meanwhile, e.g.
+    the previous hop's last Catoms getting through, see :class:`Upstream`). None when no plan with
+    up to ``max_bridges`` bridges is found within ``budget`` reachability searches (checks included).
     """
     rules = motion_rules(rule)
-    work = states.copy()
+    spend = budget if isinstance(budget, Budget) else Budget(budget)
     for n_bridges in range(max_bridges + 1):
-        search = _Search(work, rules, task, n_bridges, check, budget)
+        search = _Search(states.copy(), rules, task, n_bridges, check, spend)
         try:
             found = search.run()
         except _GiveUp:
-            found = None
-        budget = max(search.budget, 0)
+            return None
         if found is not None:
             return found
-        if budget == 0:
-            return None
-        work = states.copy()
     return None
 
 
@@ -428,39 +573,40 @@ class PlanCache:
     def __init__(self, rule: str = DEFAULT_RULE) -> None:
         self.rule = rule
         self._plans: dict[tuple, StreamPlan | None] = {}
-        self._windows: dict[tuple, tuple[tuple[Cell, ...], tuple[Cell, ...]]] = {}
+        self._windows: dict[tuple, tuple[Cell, ...]] = {}
         self.hits = 0
         self.misses = 0
 
-    def _window(self, task: StreamTask) -> tuple[tuple[Cell, ...], tuple[Cell, ...]]:
-        """The cells the rules may read while the task runs (relative to the origin, sorted), and the relative task."""
-        rel = task.shifted((-task.origin[0], -task.origin[1], -task.origin[2]))
-        shape = (rel.region, rel.sources, rel.entry, rel.exit, rel.finals, rel.count)
+    def _window(self, shape: tuple, region: frozenset[Cell]) -> tuple[Cell, ...]:
+        """The cells the rules may read from the relative ``region`` (sorted): what the key must hold."""
         found = self._windows.get(shape)
         if found is None:
             rules = motion_rules(self.rule)
-            cells = {(c[0] + o[0], c[1] + o[1], c[2] + o[2]) for c in rel.region for o in rules.offsets(c[2] & 1)}
-            found = (tuple(sorted(cells | rel.region)), shape)  # type: ignore[assignment]
-            self._windows[shape] = found  # type: ignore[assignment]
-        return found  # type: ignore[return-value]
+            cells = {(c[0] + o[0], c[1] + o[1], c[2] + o[2]) for c in region for o in rules.offsets(c[2] & 1)}
+            found = self._windows[shape] = tuple(sorted(cells | region))
+        return found
 
-    def plan(
-        self, states: StateArray, task: StreamTask, extra_key: Iterable[object] = (), **kwargs: object
-    ) -> StreamPlan | None:
-        """:func:`plan_stream`, answered from the cache when the same local situation was solved before.
-
-        ``extra_key`` must tell apart what ``kwargs`` (e.g. a ``check``) make differ, relative to the origin.
-        """
-        window, shape = self._window(task)
-        ox, oy, oz = task.origin
-        key = (shape, bytes(states.get((ox + c[0], oy + c[1], oz + c[2])) for c in window), tuple(extra_key))
+    def plan(self, states: StateArray, task: StreamTask, check: Check | None = None) -> StreamPlan | None:
+        """:func:`plan_stream`, answered from the cache when the same local situation was solved before."""
+        origin = task.origin
+        back = (-origin[0], -origin[1], -origin[2])
+        rel = task.shifted(back)
+        region = rel.region
+        extra: tuple = ()
+        if check is not None:
+            region = region | frozenset(_relative(sorted(check.region), origin))
+            extra = check.key(origin)
+        shape = (rel.region, rel.sources, rel.entry, rel.exit, rel.finals, rel.count, region)
+        window = self._window(shape, region)
+        ox, oy, oz = origin
+        key = (shape, bytes(states.get((ox + c[0], oy + c[1], oz + c[2])) for c in window), extra)
         if key in self._plans:
             self.hits += 1
             found = self._plans[key]
-            return None if found is None else found.shifted(task.origin)
+            return None if found is None else found.shifted(origin)
         self.misses += 1
-        found = plan_stream(states, task, rule=self.rule, **kwargs)  # type: ignore[arg-type]
-        self._plans[key] = None if found is None else found.shifted((-ox, -oy, -oz))
+        found = plan_stream(states, task, rule=self.rule, check=check)
+        self._plans[key] = None if found is None else found.shifted(back)
         return found
 
 

@@ -9,7 +9,8 @@ is indexed by that parity (``z & 1``, which is also right for negative ``z``).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 Cell = tuple[int, int, int]
@@ -136,3 +137,47 @@ class Grid:
     @property
     def n_cells(self) -> int:
         return self.size[0] * self.size[1] * self.size[2]
+
+
+def connected_without(cell: Cell, occupied: Callable[[Cell], bool]) -> bool:
+    """Whether the occupied neighbours of ``cell`` stay connected to each other through occupied cells but ``cell``.
+
+    This is whether a module may leave ``cell`` without breaking the structure in two. One search
+    grows from each neighbour in turn and searches that meet merge; a piece cut off is the first to
+    run out of cells, so the answer usually costs a few cells, not the whole structure.
+    """
+    starts = [n for n in neighbours(cell) if occupied(n)]
+    if len(starts) <= 1:
+        return True
+    group = {n: k for k, n in enumerate(starts)}
+    root = list(range(len(starts)))
+    frontiers = [deque([n]) for n in starts]
+
+    def find(k: int) -> int:
+        while root[k] != k:
+            root[k] = root[root[k]]
+            k = root[k]
+        return k
+
+    alive = len(starts)
+    while alive > 1:
+        for k in range(len(starts)):
+            if root[k] != k:
+                continue
+            if not frontiers[k]:
+                return False
+            for n in neighbours(frontiers[k].popleft()):
+                if n == cell or not occupied(n):
+                    continue
+                g = group.get(n)
+                if g is None:
+                    group[n] = k
+                    frontiers[k].append(n)
+                elif (r := find(g)) != k:
+                    root[r] = k
+                    frontiers[k].extend(frontiers[r])
+                    frontiers[r].clear()
+                    alive -= 1
+            if alive == 1:
+                break
+    return True

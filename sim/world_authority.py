@@ -20,8 +20,6 @@ carrying its new ``broken_mask`` (nothing else changes for it), and a module tha
 
 from __future__ import annotations
 
-import heapq
-import math
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -44,7 +42,7 @@ from ..messaging import (
     Transport,
 )
 from .faults import NO_FAULTS, DeadModule, Fault
-from .lattice import Cell, direction_to, neighbours
+from .lattice import Cell, connected_without, direction_to, neighbours
 from .local_view import broken_mask, contacts_mask
 from .motion_rules import DEFAULT_RULE, motion_rules
 from .world import Motion, World, feasible_motions
@@ -258,25 +256,9 @@ def stays_connected(world: World, module: int) -> bool:
     """Whether the other modules stay one connected piece without ``module``: the test before it may move.
 
     The mover rotates around a neighbour, so it stays attached to the rest; what a motion can break
-    is the rest itself, when the mover was the only link between its neighbours. A best-first search
-    from one neighbour towards the others usually settles it within a few cells.
+    is the rest itself, when the mover was the only link between its neighbours.
     """
-    cell = world.cell_of(module)
-    around = [n for n in neighbours(cell) if world.is_occupied(n)]
-    if len(around) <= 1:
-        return True
-    missing = set(around[1:])
-    seen = {cell, around[0]}
-    frontier = [(0.0, around[0])]
-    while frontier and missing:
-        _, here = heapq.heappop(frontier)
-        for n in neighbours(here):
-            if n in seen or not world.is_occupied(n):
-                continue
-            seen.add(n)
-            missing.discard(n)
-            heapq.heappush(frontier, (min(math.dist(n, m) for m in missing) if missing else 0.0, n))
-    return not missing
+    return connected_without(world.cell_of(module), world.is_occupied)
 
 
 def is_connected(world: World) -> bool:

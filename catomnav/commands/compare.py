@@ -11,7 +11,7 @@ from ..compare import STARTS, CompareConfig, run_compare
 from ..console import EXIT_OK, EXIT_RUNTIME, UsageError, error_line, print_json, stderr, stdout, table
 from ..launch import TRANSPORTS, LaunchError
 from ..modules.gather_navigator import METHODS
-from ..policies.numpy_policy import PolicyFileError
+from ..policies.numpy_policy import PolicyFileError, load_policy
 from ..sim.fault_model import FAULT_KINDS, PROTOCOLS
 from ..sim.observation import LayoutMismatchError
 from ..sim.scenarios import get_scenario
@@ -50,7 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         " again after a denial), local-repair (after a denial gather only around the mover and repair the plan) and"
         " oracle (global knowledge, no messages). Prints per method and fault level the success rate, mean motions,"
         " module-to-module messages and bytes per navigation and message rounds (in memory). Several scenarios"
-        " (--scenario paper-3mm,scaffold-2x2x2,scaffold-3x3x3) show how each method's cost grows with the scaffold.",
+        " (--scenario paper-3mm,scaffold-2x2x2,scaffold-3x3x3) show how each method's cost grows with the scaffold."
+        " Episodes whose goal cannot be reached once all their faults are present are counted apart. Over Zenoh,"
+        " rounds are not measured and the bytes of a gather depend on the order of arrival (its message count does not).",
     )
     p.add_argument(
         "--scenario",
@@ -126,15 +128,17 @@ def config_of(args: argparse.Namespace) -> CompareConfig:
 def run(args: argparse.Namespace) -> int:
     config = config_of(args)
     try:
+        policy = load_policy(config.policy)
+    except (PolicyFileError, LayoutMismatchError) as error:
+        raise UsageError(str(error)) from None
+    try:
         with Progress(console=stderr, transient=True) as progress:
             task = progress.add_task("comparing", total=None)
 
             def show(done: int, total: int, what: str) -> None:
                 progress.update(task, completed=done, total=total, description=what)
 
-            data = run_compare(config, show)
-    except (PolicyFileError, LayoutMismatchError) as error:
-        raise UsageError(str(error)) from None
+            data = run_compare(config, show, policy)
     except LaunchError as error:
         error_line("compare", str(error))
         return EXIT_RUNTIME

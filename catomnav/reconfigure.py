@@ -1,0 +1,373 @@
+"""A meta-module reconfiguration run: the plan, the firmware on every Catom, the world, in rounds.
+
+One round is the original code's time unit: every Catom performs at most one rotation, and the
+messages sent during a round are delivered at the start of the next. A round goes:
+
+1. deliver every message sent in the previous round (the world's answers included);
+2. every Catom that got messages, or has something under way, handles them and acts
+   (``ReconfigurationCatom.on_round``) -- the motion requests it sends are for this round;
+3. the world carries out the round's motions together (``RoundAuthority.end_round``).
+
+The plan is G3's two-stage max-flow (``planner.maxflow.plan_two_stage``); the firmware carries it
+out (``modules.reconfiguration``). When no Catom has moved for ``stall_rounds`` rounds while units
+are still pending, the run stops and reports who waits for whom (``Stall``) instead of hanging.
+
+Transports: ``memory`` runs every Catom in this process on a ``MemoryTransport``. Messages are
+handled per round and sorted by sender, so the outcome does not depend on delivery order within a
+round; ``zenoh`` carries the same messages between processes.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .messaging import WORLD_ID, CounterSnapshot, MemoryTransport
+from .messaging.memory import MemoryEndpoint
+from .modules.reconfiguration import METHODS, ReconfigurationCatom, ReconfigurationSetup
+from .modules.runtime import VirtualClock
+from .planner.build_order import PlanCache
+from .planner.maxflow import ReconfigurationPlan, plan_two_stage
+from .planner.traffic_light import CellGuard, Deadlock, deadlock_in
+from .policies.numpy_policy import DEFAULT_POLICY, load_policy
+from .sim.faults import ConnectorFault, DeadModule, Fault, FaultyCell, describe
+from .sim.lattice import N_DIRECTIONS, neighbours
+from .sim.reconfiguration_scenarios import ReconfigurationScenario, get_reconfiguration, reconfiguration_from
+from .sim.world import World
+from .sim.world_authority import RoundAuthority, is_connected
+
+TRANSPORTS = ("memory", "zenoh")
+FAULT_KINDS = ("connector", "module", "cell")
+STALL_ROUNDS = 150
+
+
+class ReconfigurationStalled(RuntimeError):
+    """No Catom moved for too long while units were pending (a deadlock or a unit that found no way)."""
+
+
+@dataclass(frozen=True)
+class ReconfigureConfig:
+    """What to run: a built-in ``scenario``, or ``initial`` and ``target`` MM sets (names or files)."""
+
+    scenario: str | None = None
+    initial: str | None = None
+    target: str | None = None
+    method: str = "astar"
+    transport: str = "memory"
+    faults: int = 0
+    kind: str = "connector"
+    seed: int = 0
+    policy: str = DEFAULT_POLICY
+    max_rounds: int = 50_000
+    stall_rounds: int = STALL_ROUNDS
+    verify: bool = False  # check connectivity and collisions after every round (slow on large runs)
+
+    def __post_init__(self) -> None:
+        if (self.scenario is None) == (self.initial is None or self.target is None):
+            raise ValueError("give either a scenario or both an initial and a target MM set")
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.transport not in TRANSPORTS:
+            raise ValueError(f"transport must be one of {', '.join(TRANSPORTS)}, got {self.transport!r}")
+        if self.kind not in FAULT_KINDS:
+            raise ValueError(f"fault kind must be one of {', '.join(FAULT_KINDS)}, got {self.kind!r}")
+        if self.faults < 0:
+            raise ValueError("faults must be >= 0")
+
+    def scenario_of(self) -> ReconfigurationScenario:
+        if self.scenario is not None:
+            return get_reconfiguration(self.scenario)
+        assert self.initial is not None and self.target is not None
+        return reconfiguration_from(self.initial, self.target)
+
+
+@dataclass(frozen=True)
+class Stall:
+    """Why a run stopped early: the MM-level waiting cycle if there is one, and what every pending unit waits for."""
+
+    round: int
+    deadlock: Deadlock | None
+    waiting: tuple[str, ...]
+
+    def __str__(self) -> str:
+        head = f"no Catom moved for the last rounds (stopped at round {self.round})"
+        body = [str(self.deadlock)] if self.deadlock else []
+        return "; ".join([head, *body, *self.waiting[:8]])
+
+
+@dataclass
+class ReconfigureResult:
+    """The outcome of one run; ``to_json`` is what ``catomnav reconfigure --json`` prints."""
+
+    scenario: str
+    method: str
+    transport: str
+    catoms: int
+    units: int
+    units_moved: int
+    target_reached: bool
+    connected: bool
+    collisions: int
+    iterations: int
+    time_steps: int
+    motions: int
+    messages: CounterSnapshot
+    denials: dict[str, int]
+    faults: list[str]
+    policy_legs: int = 0
+    fallbacks: int = 0
+    plans: dict[str, int] = field(default_factory=dict)  # placement searches: solved, cache hits
+    stall: Stall | None = None
+    wall_s: float = 0.0
+
+    @property
+    def deadlock(self) -> bool:
+        return self.stall is not None
+
+    @property
+    def success(self) -> bool:
+        return self.target_reached and self.connected and not self.collisions and self.stall is None
+
+    def to_json(self) -> dict[str, Any]:
+        m = self.messages
+        return {
+            "success": self.success,
+            "target_reached": self.target_reached,
+            "collisions": self.collisions,
+            "deadlock": self.deadlock,
+            "iterations": self.iterations,
+            "time_steps": self.time_steps,
+            "motions": self.motions,
+            "messages": {
+                "total": m["total"],
+                "module_to_module": m["module_to_module"],
+                "world": m["world"],
+                "bytes": m["bytes"],
+                "by_kind": m["by_kind"],
+            },
+            "units_moved": self.units_moved,
+            "units": self.units,
+            "catoms": self.catoms,
+            "scenario": self.scenario,
+            "method": self.method,
+            "transport": self.transport,
+            "connected": self.connected,
+            "denials": self.denials,
+            "faults": self.faults,
+            "policy_legs": self.policy_legs,
+            "policy_fallbacks": self.fallbacks,
+            "placement_searches": self.plans,
+            "stall": None if self.stall is None else str(self.stall),
+            "wall_s": round(self.wall_s, 3),
+        }
+
+
+class RoundTransport(MemoryTransport):
+    """A ``MemoryTransport`` whose messages to the world wait apart: the world acts at the end of each round."""
+
+    def __init__(self, run: str = "memory") -> None:
+        super().__init__(run)
+        self.to_world: deque[bytes] = deque()
+
+    def _open_endpoint(self, node_id: int, handler: Any) -> MemoryEndpoint:
+        return _RoundEndpoint(self, node_id, handler)
+
+    def deliver_world(self) -> int:
+        """Hand the world the messages sent to it so far; returns how many."""
+        endpoint = self._endpoints.get(WORLD_ID)
+        count = len(self.to_world)
+        while self.to_world:
+            data = self.to_world.popleft()
+            self.delivered += 1
+            if endpoint is not None:
+                endpoint.deliver(data)  # type: ignore[attr-defined]
+        return count
+
+
+class _RoundEndpoint(MemoryEndpoint):
+    transport: RoundTransport
+
+    def _transmit(self, receiver: int, data: bytes) -> None:
+        if receiver == WORLD_ID:
+            self.transport.to_world.append(data)
+        else:
+            self.transport.queue.append((receiver, data))
+
+
+@dataclass
+class WorldSensing:
+    """The occupancy A* planners read (the world itself, in memory); ``version`` counts rounds with motions."""
+
+    world: World
+    version: int = 0
+
+
+def draw_faults(scenario: ReconfigurationScenario, plan: ReconfigurationPlan, count: int, kind: str, seed: int) -> list[Fault]:
+    """``count`` faults of ``kind`` on the MMs the units cross and that stay (their frames are the units' pivots).
+
+    Connector faults break a connector of such a frame Catom that faces a free cell; dead modules
+    are frame Catoms of such MMs; faulty cells are free cells of their pores. A unit's own Catoms
+    and the cells it builds are never hit: a fault there would make the target impossible, not
+    harder.
+    """
+    if count == 0:
+        return []
+    rng = np.random.default_rng(seed)
+    scaffold = scenario.initial_scaffold()
+    world = scaffold.world()
+    crossed = sorted({m for move in plan.moves for m in move.path[1:-1] if m in plan.target and m in plan.initial})
+    if not crossed:
+        return []
+    finals = {c for move in plan.moves for c in scaffold.tiling.meta_module(move.target, True).cells}
+    faults: list[Fault] = []
+    while len(faults) < count:
+        mm = scaffold.meta_modules[crossed[int(rng.integers(len(crossed)))]]
+        frame = mm.frame_cells
+        if kind == "cell":
+            seed_cell = mm.seed
+            free = sorted(
+                c
+                for c in {n for f in frame for n in neighbours(f)}
+                if not world.is_occupied(c) and c not in finals and scaffold.mm_of_cell(c) == mm.coord
+            )
+            fault: Fault = FaultyCell(free[int(rng.integers(len(free)))]) if free else FaultyCell(seed_cell)
+        else:
+            cell = frame[int(rng.integers(len(frame)))]
+            module = world.module_at(cell)
+            assert module is not None
+            if kind == "module":
+                fault = DeadModule(module)
+            else:
+                free_dirs = [d for d, n in enumerate(neighbours(cell)) if not world.is_occupied(n)]
+                fault = ConnectorFault(module, free_dirs[int(rng.integers(len(free_dirs)))] if free_dirs else 0)
+        if fault not in faults:
+            faults.append(fault)
+    return faults
+
+
+def target_cells(scenario: ReconfigurationScenario, plan: ReconfigurationPlan) -> set[tuple[int, int, int]]:
+    """The cells the final shape occupies (the plan's final MMs, filled ones with their filling)."""
+    scaffold = scenario.initial_scaffold()
+    return {c for coord, filled in plan.final.items() for c in scaffold.tiling.meta_module(coord, filled).cells}
+
+
+class Reconfiguration:
+    """One run of ``config``: ``prepare`` (plan, faults, policy: bad input fails here), then ``run``."""
+
+    def __init__(self, config: ReconfigureConfig) -> None:
+        self.config = config
+        self.scenario: ReconfigurationScenario | None = None
+        self.plan: ReconfigurationPlan | None = None
+        self.faults: list[Fault] = []
+        self.catoms: list[ReconfigurationCatom] = []
+        self.authority: RoundAuthority | None = None
+        self.world: World | None = None
+
+    def prepare(self) -> None:
+        config = self.config
+        self.scenario = config.scenario_of()
+        self.plan = plan_two_stage(self.scenario.initial, self.scenario.target)
+        self.faults = draw_faults(self.scenario, self.plan, config.faults, config.kind, config.seed)
+        self.policy = load_policy(config.policy) if config.method == "rl" else None
+
+    def run(self) -> ReconfigureResult:
+        if self.plan is None:
+            self.prepare()
+        scenario, plan, config = self.scenario, self.plan, self.config
+        assert scenario is not None and plan is not None
+        began = time.perf_counter()
+        scaffold = scenario.initial_scaffold()
+        world = scaffold.world()
+        world.set_faults(self.faults)
+        self.world = world
+        dead = frozenset(f.module for f in self.faults if isinstance(f, DeadModule))
+        setup = ReconfigurationSetup.of(plan, scaffold, dead, config.method)
+        transport = RoundTransport()
+        authority = self.authority = RoundAuthority(transport, world, CellGuard(), verify=config.verify)
+        sensing = WorldSensing(world)
+        cache = PlanCache(setup.rule)
+        clock = VirtualClock()
+        catoms = self.catoms = [
+            ReconfigurationCatom(transport, node, self.policy, clock, setup, sensing, cache) for node in sorted(authority.live)
+        ]
+        for catom in catoms:
+            catom.startup()
+        transport.deliver_world()
+        authority.start()
+        leaders = [c.leader for c in catoms if c.leader is not None]
+        stall: Stall | None = None
+        quiet = 0
+        rounds = 0
+        while not all(leader.finished for leader in leaders) and rounds < config.max_rounds:
+            rounds += 1
+            transport.run_round()
+            for catom in catoms:
+                if catom.inbox or catom.busy:
+                    catom.on_round()
+            transport.deliver_world()
+            if authority.end_round():
+                sensing.version += 1
+                quiet = 0
+            else:
+                quiet += 1
+            if quiet >= config.stall_rounds:
+                stall = self._stall(rounds - quiet)
+                break
+        else:
+            if not all(leader.finished for leader in leaders):
+                stall = self._stall(rounds)
+        time_steps = rounds - quiet if stall else rounds
+        tally = authority.tally
+        return ReconfigureResult(
+            scenario=scenario.name,
+            method=config.method,
+            transport=config.transport,
+            catoms=len(world),
+            units=len(plan.moves),
+            units_moved=sum(leader.finished for leader in leaders),
+            target_reached=set(world.cells) == target_cells(scenario, plan),
+            connected=is_connected(world),
+            collisions=tally.collisions,
+            iterations=len(plan.iterations),
+            time_steps=time_steps,
+            motions=tally.motions,
+            messages=transport.counter.snapshot(),
+            denials=dict(tally.denials),
+            faults=[describe(f) for f in self.faults],
+            policy_legs=sum(c.policy_legs for c in catoms),
+            fallbacks=sum(c.fallbacks for c in catoms),
+            plans={"searched": cache.misses, "cached": cache.hits},
+            stall=stall,
+            wall_s=time.perf_counter() - began,
+        )
+
+    def _stall(self, at: int) -> Stall:
+        keeper = next((c.keeper for c in self.catoms if c.keeper is not None), None)
+        deadlock = deadlock_in(keeper.wait_links()) if keeper is not None else None
+        waiting = [w for c in self.catoms if c.leader is not None for w in c.leader.waiting()]
+        stuck = [
+            f"catom {c.node_id} (unit {c.unit}) at {c.cell} cannot reach {c.leg.goal}" for c in self.catoms if c.leg is not None
+        ]
+        return Stall(at, deadlock, tuple(waiting + stuck))
+
+
+def run_reconfiguration(config: ReconfigureConfig) -> ReconfigureResult:
+    return Reconfiguration(config).run()
+
+
+__all__ = [
+    "FAULT_KINDS",
+    "N_DIRECTIONS",
+    "TRANSPORTS",
+    "Reconfiguration",
+    "ReconfigurationStalled",
+    "ReconfigureConfig",
+    "ReconfigureResult",
+    "Stall",
+    "draw_faults",
+    "run_reconfiguration",
+]
