@@ -99,15 +99,15 @@ def test_bad_input_is_one_line_exit_2(capsys, argv, message):
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
+BLOCKS = "<vs><world gridSize='10,10,10'><blockList>{}</blockList></world></vs>"
+
+
 @pytest.mark.parametrize(
     "document, message",
     [
-        ("<vs><world gridSize='10,10,10'><blockList><block position='1,1,1'/><block position='1,1,1'/>", "malformed"),
-        (
-            "<vs><world gridSize='10,10,10'><blockList><block position='1,1,1'/><block position='1,1,1'/></blockList></world></vs>",
-            "two modules",
-        ),
-        ("<vs><world gridSize='10,10,10'><blockList><block position='12,1,1'/></blockList></world></vs>", "outside"),
+        ("<vs><world gridSize='10,10,10'><blockList><block position='1,1,1'/>", "malformed"),
+        (BLOCKS.format("<block position='1,1,1'/><block position='1,1,1'/>"), "two modules"),
+        (BLOCKS.format("<block position='12,1,1'/>"), "outside"),
         ('<?xml version="1.0"?><!DOCTYPE x [<!ENTITY a "aaaa"><!ENTITY b "&a;&a;&a;">]><vs>&b;</vs>', ""),
     ],
 )

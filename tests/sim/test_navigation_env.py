@@ -119,7 +119,7 @@ def test_faults_show_only_through_what_the_catom_can_see():
 def test_truncated_after_the_step_limit():
     env = NavigationEnv("paper-3mm", max_steps=3)
     env.reset(seed=1, options={"goal": (15, 5, 8)})
-    for k in range(3):
+    for _ in range(3):
         mask = env.action_masks()
         *_, terminated, truncated, _ = env.step(int(np.flatnonzero(mask)[0]))
         if terminated:
