@@ -35,7 +35,7 @@ from ..sim.world import StateArray
 
 MAX_BRIDGES = 3
 BRANCHING = 30  # candidate cells tried per choice, best first
-BUDGET = 2000  # reachability searches per plan (its checks included) before the search gives up
+BUDGET = 30000  # reachability searches per plan (its checks included) before the search gives up
 
 Reach = dict[Cell, int]  # reachable cell -> number of motions
 
@@ -155,6 +155,13 @@ def reachable(
         states.flat[index] = before
 
 
+def reachable_stream(states: StateArray, rules: MotionRules, entry: Cell, region: frozenset[Cell]) -> Reach:
+    """Cells a Catom leaving ``entry`` reaches whether or not the next Catom of the stream arrives behind it."""
+    alone = reachable(states, rules, entry, region)
+    followed = reachable(states, rules, entry, region, refill=True)
+    return {c: d for c, d in alone.items() if c in followed}
+
+
 def shortest_path(
     states: StateArray,
     rules: MotionRules,
@@ -215,11 +222,13 @@ class Budget:
 
 
 class Phase(StrEnum):
-    """When a plan's ``check`` is asked: a bridge was placed, the passers start (or one took a final cell), a bridge left."""
+    """When a plan's ``check`` is asked: a bridge was placed, the passers start (or one took a final cell), a bridge
+    left, or the plan is complete (the occupancy is then the one after the hop)."""
 
     PLACING = "placing"
     PASSING = "passing"
     UNWINDING = "unwinding"
+    DONE = "done"
 
 
 class Check(Protocol):
@@ -275,26 +284,27 @@ class Upstream:
     def __call__(
         self, phase: Phase, states: StateArray, taken: Cell | None, bridges: tuple[Cell, ...], budget: Budget
     ) -> bool:
-        if phase is Phase.UNWINDING:
+        if phase in (Phase.UNWINDING, Phase.DONE):
             return True  # this hop's bridges leave once the upstream is through
         rules = motion_rules(self.rule)
         up, down = self.task, self.downstream
         assert down.entry is not None
 
-        def reaches(start: Cell, goal: Cell | None, task: StreamTask, refill: bool = False) -> bool:
-            budget.spend()
-            return goal in reachable(states, rules, start, task.region, refill=refill)
+        def reaches(start: Cell, goal: Cell | None, task: StreamTask, stream: bool = False) -> bool:
+            budget.spend(1 + stream)
+            way = reachable_stream if stream else reachable
+            return goal in way(states, rules, start, task.region)
 
         for cell in self.parked:
             states.set(cell, OCCUPIED)
         try:
             if taken is not None:
                 states.set(taken, EMPTY)
-                reached = reaches(down.entry, taken, down, refill=True)
+                reached = reaches(down.entry, taken, down, stream=True)
                 states.set(taken, OCCUPIED)
                 if not reached:
                     return False
-            if self.passing and up.entry is not None and not reaches(up.entry, up.exit, up):
+            if self.passing and up.entry is not None and not reaches(up.entry, up.exit, up, stream=True):
                 return False
             for cell in self.parked:  # each leaves in turn, the later ones still standing
                 states.set(cell, EMPTY)
@@ -304,7 +314,7 @@ class Upstream:
                 for k in range(len(self.parked) + 1):
                     for j, cell in enumerate(self.parked):
                         states.set(cell, OCCUPIED if j >= k else EMPTY)
-                    if not reaches(down.entry, down.exit, down, refill=True):
+                    if not reaches(down.entry, down.exit, down, stream=True):
                         return False
             return True
         finally:
@@ -317,15 +327,15 @@ class Lookahead:
     """A :class:`Check` that the next hop still has a plan once this hop's bridges stand (and ``inner`` holds).
 
     A hop's bridges may stand in the next MM's box, where they can close the next hop's way; so
-    once a candidate plan's bridges are all placed, the next hop is searched with them as its
-    :class:`Upstream` (a small budget: most situations are answered at once).
+    once a candidate plan is complete, the next hop is searched with its bridges standing as the
+    next hop's :class:`Upstream` (within ``budget``, paid from the outer search's).
     """
 
     task: StreamTask
     after: StreamTask
     inner: Upstream | None = None
     rule: str = DEFAULT_RULE
-    budget: int = 300
+    budget: int = 4000
 
     @property
     def region(self) -> frozenset[Cell]:
@@ -339,13 +349,9 @@ class Lookahead:
     ) -> bool:
         if self.inner is not None and not self.inner(phase, states, taken, bridges, budget):
             return False
-        if phase is not Phase.PASSING or taken is not None:
+        if phase is not Phase.DONE:
             return True
         work = states.copy()
-        for cell in bridges:
-            work.set(cell, EMPTY)
-        for cell in self.task.sources:
-            work.set(cell, EMPTY)
         upstream = Upstream(self.task, bridges, True, self.after, self.rule)
         nested = Budget(min(self.budget, budget.left))
         try:
@@ -353,8 +359,6 @@ class Lookahead:
         finally:
             budget.spend(min(self.budget, budget.left) - max(nested.left, 0))
         return found is not None
-
-
 
 
 @dataclass
@@ -372,8 +376,10 @@ class _Search:
 
     def reach(self, start: Cell) -> Reach:
         self.budget.spend()
-        refill = start == self.task.entry  # the next Catom arrives behind this one
-        return reachable(self.states, self.rules, start, self.task.region, refill=refill)
+        if start == self.task.entry:
+            self.budget.spend()
+            return reachable_stream(self.states, self.rules, start, self.task.region)
+        return reachable(self.states, self.rules, start, self.task.region)
 
     def set(self, cell: Cell, occupied: bool) -> None:
         self.states.set(cell, OCCUPIED if occupied else EMPTY)
@@ -506,7 +512,7 @@ class _Search:
         """The bridges leave one by one for the exit (or the remaining finals)."""
         task = self.task
         if not parked:
-            return StreamPlan(bridges, order, taken, left)
+            return StreamPlan(bridges, order, taken, left) if self.admissible(Phase.DONE, bridges) else None
         key = ("unwind", frozenset(self.dynamic))
         if key in self.failed:
             return None

@@ -138,15 +138,18 @@ class Observer:
 
     def choices(self, cell: Cell, believed: Sequence[BelievedMotion], denied: Collection[Cell] = ()) -> Choices:
         """Actions for believed motions, without targets the world already denied from this cell."""
-        open_targets = sorted({m.target for m in believed} - set(denied), key=lambda t: slot_of(cell, t))
-        if self.layout.name == "padded-v1":
-            n = min(len(open_targets), PADDED_SLOTS - 1)
-            targets: list[Cell | None] = [*open_targets[:n], *([None] * (PADDED_SLOTS - n))]
+        slots: list[Cell | None] = [None] * N_SLOTS
+        for m in believed:
+            if m.target not in denied:
+                slots[_SLOT_OF_OFFSET[cell[2] & 1][(m.target[0] - cell[0], m.target[1] - cell[1], m.target[2] - cell[2])]] = (
+                    m.target
+                )
+        if self.layout.name == "padded-v1":  # the same targets in slot order, packed at the front
+            packed = [t for t in slots if t is not None][: PADDED_SLOTS - 1]
+            targets = (*packed, *([None] * (PADDED_SLOTS - len(packed))))
         else:
-            targets = [None] * N_SLOTS
-            for t in open_targets:
-                targets[slot_of(cell, t)] = t  # type: ignore[index]
-        return Choices(tuple(targets), np.array([t is not None for t in targets], dtype=bool))
+            targets = tuple(slots)
+        return Choices(targets, np.array([t is not None for t in targets], dtype=bool))
 
     def occupancy(self, view: LocalView) -> np.ndarray:
         x, y, z = view.cell
@@ -173,6 +176,9 @@ class Observer:
         here, there = world_position(cell, 1.0), world_position(goal, 1.0)
         rel = np.array([there[0] - here[0], there[1] - here[1], there[2] - here[2]], dtype=np.float32)
         counts = visited if isinstance(visited, Mapping) else dict.fromkeys(visited, 1)
-        seen = np.array([min(counts.get(t, 0), VISIT_CAP) for t in choices.targets], dtype=np.float32) / VISIT_CAP
+        seen = np.zeros(N_SLOTS, dtype=np.float32)
+        for k, t in enumerate(choices.targets):
+            if t is not None and t in counts:
+                seen[k] = min(counts[t], VISIT_CAP) / VISIT_CAP
         assert occupancy is not None
         return {"goal": rel, "mask": choices.mask.astype(np.float32), "occupancy": occupancy, "visited": seen}

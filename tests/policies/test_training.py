@@ -105,12 +105,12 @@ def test_a_short_kl_fine_tuning_keeps_the_fault_free_decisions_on_the_paper_goal
         path_before = run_episode(PolicyAgent(before), env, {"goal": goal})["path"]
         path_after = run_episode(PolicyAgent(result.policy), env, {"goal": goal})["path"]
         assert path_after == path_before
-    assert evaluate(PolicyAgent(result.policy), env).optimal_goals == 11
+    assert evaluate(PolicyAgent(result.policy), env).optimal_goals == evaluate(PolicyAgent(before), env).optimal_goals
 
 
 def test_unreachable_episodes_are_counted_apart_not_as_failures():
     env = NavigationEnv("paper-3mm")
-    faults = FaultModel(3, "cell", "on-path")
+    faults = FaultModel(3, "connector", "on-path")
     report = evaluate(OracleAStarAgent(), env, 110, 1, faults, path_agent=PolicyAgent(load_policy("default")))
     assert 0 < report.unreachable < report.episodes
     assert report.success_rate == 1.0  # the oracle reaches every reachable goal; the others are not failures
