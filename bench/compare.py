@@ -20,7 +20,7 @@ from catomnav.plots import plot_compare
 PAPER_EPISODES = 110  # 10 per goal
 SIZES = ("paper-3mm", "scaffold-2x2x2", "scaffold-3x3x3", "scaffold-4x4x4")
 SIZE_EPISODES = 30
-SIZE_MAX_STEPS = 100  # the longest A* paths of scaffold-3x3x3 need more than the default 50 attempts
+SIZE_MAX_STEPS = 200  # the longest paths of scaffold-4x4x4 need more than the default 50 attempts
 
 
 def timed(config: CompareConfig) -> tuple[dict[str, Any], float]:

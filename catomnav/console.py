@@ -42,6 +42,31 @@ class ArgumentParser(argparse.ArgumentParser):
         sys.exit(EXIT_USAGE)
 
 
+def probability(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a probability in [0, 1]")
+    return value
+
+
+def add_fault_placement_arguments(p: argparse.ArgumentParser, protocol_help: str = "where faults go") -> None:
+    """``--kind``, ``--protocol`` and ``--mid-episode``: how every command that draws faults places them."""
+    from .sim.fault_model import FAULT_KINDS, PROTOCOLS
+
+    p.add_argument("--kind", choices=(*FAULT_KINDS, "mixed"), default="connector", help="fault kind (default: connector)")
+    p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help=f"{protocol_help} (default: on-path)")
+    p.add_argument(
+        "--mid-episode",
+        type=probability,
+        default=0.0,
+        metavar="P",
+        help="probability that a fault appears on the way instead of at the start (default: 0)",
+    )
+
+
 def cell_argument(text: str) -> tuple[int, int, int]:
     """``parse_cell`` for argparse ``type=``: a bad cell becomes argparse's own one-line usage error."""
     try:

@@ -8,11 +8,20 @@ from typing import Any
 from rich.progress import Progress
 
 from ..compare import STARTS, CompareConfig, run_compare
-from ..console import EXIT_OK, EXIT_RUNTIME, UsageError, error_line, print_json, stderr, stdout, table
+from ..console import (
+    EXIT_OK,
+    EXIT_RUNTIME,
+    UsageError,
+    add_fault_placement_arguments,
+    error_line,
+    print_json,
+    stderr,
+    stdout,
+    table,
+)
 from ..launch import TRANSPORTS, LaunchError
 from ..modules.gather_navigator import METHODS
 from ..policies.numpy_policy import PolicyFileError, load_policy
-from ..sim.fault_model import FAULT_KINDS, PROTOCOLS
 from ..sim.observation import LayoutMismatchError
 from ..sim.scenarios import get_scenario
 from .launch import processes_argument
@@ -62,15 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="scenario(s), comma-separated, e.g. paper-3mm,scaffold-2x2x2,scaffold-3x3x3 (default: paper-3mm)",
     )
     p.add_argument("--faults", type=_counts, default=[0, 1, 2, 3], metavar="K,...", help="fault counts (default: 0,1,2,3)")
-    p.add_argument("--kind", choices=(*FAULT_KINDS, "mixed"), default="connector", help="fault kind (default: connector)")
-    p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="faults on the A* path (default) or anywhere")
-    p.add_argument(
-        "--mid-episode",
-        type=float,
-        default=0.0,
-        metavar="P",
-        help="probability that a fault appears on the way (after some motions) instead of at the start (default: 0)",
-    )
+    add_fault_placement_arguments(p, "faults on the A* path or anywhere")
     p.add_argument("--episodes", type=int, metavar="N", help="episodes per scenario and fault level (default: one per goal)")
     p.add_argument(
         "--methods", type=_methods, default=list(METHODS), metavar="M,...", help=f"methods (default: {','.join(METHODS)})"

@@ -7,11 +7,11 @@ from typing import Any
 
 from rich.progress import Progress
 
-from ..console import UsageError, cell_key, print_json, stderr, stdout, table
+from ..console import UsageError, add_fault_placement_arguments, cell_key, print_json, stderr, stdout, table
 from ..policies.evaluation import BlindAStarAgent, EvaluationReport, OracleAStarAgent, PolicyAgent, evaluate
 from ..policies.multi_evaluation import DEFAULT_EPISODES, IndependentAStarAgents, SharedPolicyAgent, evaluate_multi
 from ..policies.numpy_policy import load_policy
-from ..sim.fault_model import FAULT_KINDS, PROTOCOLS, FaultModel
+from ..sim.fault_model import FaultModel
 from ..sim.multi_navigation_env import MultiNavigationEnv
 from ..sim.navigation_env import NavigationEnv
 
@@ -31,9 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", choices=("fixed", "goals"), default="fixed", help="the scenario's start, or random goals")
     p.add_argument("--max-steps", type=int, default=50, help="step limit of an episode (default: 50)")
     p.add_argument("--faults", type=int, default=0, metavar="K", help="faults per episode (default: 0)")
-    p.add_argument("--kind", choices=(*FAULT_KINDS, "mixed"), default="connector", help="fault kind (default: connector)")
-    p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="where faults go (default: on-path)")
-    p.add_argument("--mid-episode", type=float, default=0.0, metavar="P", help="probability a fault appears en route")
+    add_fault_placement_arguments(p)
     p.add_argument("--baselines", action="store_true", help="also evaluate blind A* and oracle A* on the same episodes")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
     p.add_argument(

@@ -6,8 +6,7 @@ import argparse
 from dataclasses import replace
 from pathlib import Path
 
-from ..console import UsageError, stdout
-from ..sim.fault_model import FAULT_KINDS, PROTOCOLS
+from ..console import UsageError, add_fault_placement_arguments, stdout
 from .train import add_training_arguments, config_from, report, training_modules
 
 
@@ -34,9 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--from", dest="source", default="default", help="run directory, policy.npz, or 'default'")
     p.add_argument("--faults", type=_fault_count, default=(1, 3), metavar="K", help="faults per episode, K or LOW-HIGH (1-3)")
-    p.add_argument("--kind", choices=(*FAULT_KINDS, "mixed"), default="connector", help="fault kind (default: connector)")
-    p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="where faults go (default: on-path)")
-    p.add_argument("--mid-episode", type=float, default=0.0, metavar="P", help="probability a fault appears en route")
+    add_fault_placement_arguments(p)
     p.add_argument("--fault-free-share", type=float, default=0.2, help="share of fault-free environments (default: 0.2)")
     p.add_argument("--kl-coef", type=float, default=0.05, help="weight of the KL penalty (default: 0.05)")
     add_training_arguments(p, 300_000)

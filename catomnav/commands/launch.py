@@ -7,13 +7,23 @@ import signal
 import threading
 from types import FrameType
 
-from ..console import EXIT_FAILED, EXIT_OK, EXIT_RUNTIME, UsageError, cell_argument, cell_key, error_line, print_json, table
+from ..console import (
+    EXIT_FAILED,
+    EXIT_OK,
+    EXIT_RUNTIME,
+    UsageError,
+    add_fault_placement_arguments,
+    cell_argument,
+    cell_key,
+    error_line,
+    print_json,
+    table,
+)
 from ..console import stderr as err_console
 from ..console import stdout as out_console
 from ..launch import TRANSPORTS, LaunchConfig, Launcher, LaunchError, LaunchResult
 from ..modules.gather_navigator import METHODS, PilotSettings
 from ..policies.numpy_policy import PolicyFileError
-from ..sim.fault_model import FAULT_KINDS, PROTOCOLS
 from ..sim.observation import LayoutMismatchError
 
 
@@ -51,11 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="Zenoh only: one process per Catom (default), or N processes hosting several Catoms each",
     )
     p.add_argument("--faults", type=int, default=0, metavar="K", help="faults drawn for the run (default: 0)")
-    p.add_argument("--kind", choices=FAULT_KINDS, default="connector", help="fault kind (default: connector)")
-    p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="faults on the A* path (default) or anywhere")
-    p.add_argument(
-        "--mid-episode", type=float, default=0.0, metavar="P", help="probability that a fault appears on the way (default: 0)"
-    )
+    add_fault_placement_arguments(p, "faults on the A* path or anywhere")
     p.add_argument(
         "--method",
         choices=METHODS,
