@@ -6,13 +6,16 @@ import argparse
 
 from ..console import UsageError, cell_argument, stdout
 from ..planner.astar import plan
+from ..policies.evaluation import PolicyAgent, run_episode
+from ..policies.numpy_policy import load_policy
 from ..render import render_scene
 from ..sim.lattice import Cell
+from ..sim.navigation_env import NavigationEnv
 from ..sim.scenarios import get_scenario
 
 
 def _path_spec(text: str) -> str | list[Cell]:
-    if text == "astar":
+    if text in ("astar", "policy"):
         return text
     return [cell_argument(c) for c in text.split(";") if c.strip()]
 
@@ -32,8 +35,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=_path_spec,
         action="append",
         metavar="KIND",
-        help='"astar" for the shortest paths to the goals, or an explicit path "x,y,z;x,y,z;..." (repeatable)',
+        help='"astar" for the shortest paths to the goals, "policy" for the paths the policy takes (the paper\'s'
+        ' Fig. 3 draws both), or an explicit path "x,y,z;x,y,z;..." (repeatable)',
     )
+    p.add_argument("--policy", default="default", help="policy for --path policy (default: the shipped one)")
     p.add_argument("out", metavar="out.png", help="PNG file to write")
     p.set_defaults(run=run)
 
@@ -47,6 +52,10 @@ def run(args: argparse.Namespace) -> int:
         if spec == "astar":
             found = [plan(world, scenario.mover, g).path for g in goals]
             paths["A* (shortest)"] = [p for p in found if p]
+        elif spec == "policy":
+            agent = PolicyAgent(load_policy(args.policy))
+            env = NavigationEnv(scenario, goals=goals, layout=agent.policy.layout.name)
+            paths[f"policy ({args.policy})"] = [run_episode(agent, env, {"goal": g})["path"] for g in goals]
         else:
             for cell in spec:
                 if not world.grid.contains(cell):

@@ -76,7 +76,7 @@ def test_exported_scenario_marks_the_mover_and_its_goals(paper_xml):
 
 def test_render_writes_a_png(capsys, tmp_path):
     out = tmp_path / "scene.png"
-    assert run(capsys, "render", "--scenario", "paper-3mm", "--path", "astar", str(out))[0] == 0
+    assert run(capsys, "render", "--scenario", "paper-3mm", "--path", "astar", "--path", "policy", str(out))[0] == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
