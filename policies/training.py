@@ -297,7 +297,8 @@ def learn(
     size = 0
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        model.save(out / "model.zip")
+        model.save(out / ".model.zip.tmp")  # SB3 writes in place: write aside, then move into place
+        (out / ".model.zip.tmp").replace(out / "model.zip")
         size = policy.save(out / "policy.npz")
         summary = {
             "config": _jsonable(asdict(config)),
