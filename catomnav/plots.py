@@ -18,6 +18,14 @@ def _pyplot():
     return plt
 
 
+def save_figure(plt: Any, fig: Any, out: str | os.PathLike[str]) -> None:
+    """Lay out, write atomically as PNG, and free the figure."""
+    fig.tight_layout()
+    with atomic_output(out, "wb") as handle:
+        fig.savefig(handle, format="png")
+    plt.close(fig)
+
+
 def plot_learning_curve(curve: Sequence[Mapping[str, Any]], out: str | os.PathLike[str]) -> None:
     """Success rate and mean path length (against the A* mean) over training steps."""
     plt = _pyplot()
@@ -34,10 +42,7 @@ def plot_learning_curve(curve: Sequence[Mapping[str, Any]], out: str | os.PathLi
     bottom.set_xlabel("environment steps")
     bottom.legend()
     bottom.grid(alpha=0.3)
-    fig.tight_layout()
-    with atomic_output(out, "wb") as handle:
-        fig.savefig(handle, format="png")
-    plt.close(fig)
+    save_figure(plt, fig, out)
 
 
 def plot_fault_curves(rows: Sequence[Mapping[str, Any]], out: str | os.PathLike[str], title: str = "") -> None:
@@ -59,10 +64,7 @@ def plot_fault_curves(rows: Sequence[Mapping[str, Any]], out: str | os.PathLike[
     axes[0][-1].legend(fontsize=8, loc="lower left")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    with atomic_output(out, "wb") as handle:
-        fig.savefig(handle, format="png")
-    plt.close(fig)
+    save_figure(plt, fig, out)
 
 
 def plot_compare(rows: Sequence[Mapping[str, Any]], out: str | os.PathLike[str], title: str = "") -> None:
@@ -99,7 +101,4 @@ def plot_compare(rows: Sequence[Mapping[str, Any]], out: str | os.PathLike[str],
     axes[0][0].legend(fontsize=8)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    with atomic_output(out, "wb") as handle:
-        fig.savefig(handle, format="png")
-    plt.close(fig)
+    save_figure(plt, fig, out)
