@@ -11,11 +11,12 @@ from .commands import COMMANDS
 from .console import EXIT_USAGE, ArgumentParser, UsageError, error_line
 from .sim.config_xml import ConfigError
 from .sim.motion_rules import UnknownRuleError
+from .sim.reconfiguration_scenarios import ReconfigurationError
 from .sim.scenarios import UnknownScenarioError
 from .sim.world import WorldError
 
 #: Errors that mean the user's input is wrong (not a bug): one line on stderr, exit code 2.
-INPUT_ERRORS = (UsageError, ConfigError, WorldError, UnknownRuleError, UnknownScenarioError)
+INPUT_ERRORS = (UsageError, ConfigError, WorldError, UnknownRuleError, UnknownScenarioError, ReconfigurationError)
 
 EPILOG = """exit codes:
   0  success

@@ -12,22 +12,23 @@ The plan is G3's two-stage max-flow (``planner.maxflow.plan_two_stage``); the fi
 out (``modules.reconfiguration``). When no Catom has moved for ``stall_rounds`` rounds while units
 are still pending, the run stops and reports who waits for whom (``Stall``) instead of hanging.
 
-Transports: ``memory`` runs every Catom in this process on a ``MemoryTransport``. Messages are
-handled per round and sorted by sender, so the outcome does not depend on delivery order within a
-round; ``zenoh`` carries the same messages between processes.
+Transports (``messaging.rounds``): ``memory`` keeps every message in this process; ``zenoh`` sends
+every one through Zenoh sessions on loopback (the world on a hub, the Catoms on client sessions) and
+ends a round only when all that was sent has arrived. Messages are handled per round and sorted by
+sender, so the outcome, the counts included, is the same on both.
 """
 
 from __future__ import annotations
 
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .messaging import WORLD_ID, CounterSnapshot, MemoryTransport
-from .messaging.memory import MemoryEndpoint
+from .launch import run_id
+from .messaging import WORLD_ID, CounterSnapshot
+from .messaging.rounds import MemoryRounds, RoundDelivery, ZenohRounds
 from .modules.reconfiguration import METHODS, ReconfigurationCatom, ReconfigurationSetup
 from .modules.runtime import VirtualClock
 from .planner.build_order import PlanCache
@@ -35,7 +36,7 @@ from .planner.maxflow import ReconfigurationPlan, plan_two_stage
 from .planner.traffic_light import CellGuard, Deadlock, deadlock_in
 from .policies.numpy_policy import DEFAULT_POLICY, load_policy
 from .sim.faults import ConnectorFault, DeadModule, Fault, FaultyCell, describe
-from .sim.lattice import N_DIRECTIONS, neighbours
+from .sim.lattice import neighbours
 from .sim.reconfiguration_scenarios import ReconfigurationScenario, get_reconfiguration, reconfiguration_from
 from .sim.world import World
 from .sim.world_authority import RoundAuthority, is_connected
@@ -43,10 +44,6 @@ from .sim.world_authority import RoundAuthority, is_connected
 TRANSPORTS = ("memory", "zenoh")
 FAULT_KINDS = ("connector", "module", "cell")
 STALL_ROUNDS = 150
-
-
-class ReconfigurationStalled(RuntimeError):
-    """No Catom moved for too long while units were pending (a deadlock or a unit that found no way)."""
 
 
 @dataclass(frozen=True)
@@ -62,6 +59,7 @@ class ReconfigureConfig:
     kind: str = "connector"
     seed: int = 0
     policy: str = DEFAULT_POLICY
+    sessions: int = 2  # zenoh: client sessions the Catoms are spread over
     max_rounds: int = 50_000
     stall_rounds: int = STALL_ROUNDS
     verify: bool = False  # check connectivity and collisions after every round (slow on large runs)
@@ -77,6 +75,8 @@ class ReconfigureConfig:
             raise ValueError(f"fault kind must be one of {', '.join(FAULT_KINDS)}, got {self.kind!r}")
         if self.faults < 0:
             raise ValueError("faults must be >= 0")
+        if self.sessions < 1:
+            raise ValueError("sessions must be at least 1")
 
     def scenario_of(self) -> ReconfigurationScenario:
         if self.scenario is not None:
@@ -166,38 +166,6 @@ class ReconfigureResult:
         }
 
 
-class RoundTransport(MemoryTransport):
-    """A ``MemoryTransport`` whose messages to the world wait apart: the world acts at the end of each round."""
-
-    def __init__(self, run: str = "memory") -> None:
-        super().__init__(run)
-        self.to_world: deque[bytes] = deque()
-
-    def _open_endpoint(self, node_id: int, handler: Any) -> MemoryEndpoint:
-        return _RoundEndpoint(self, node_id, handler)
-
-    def deliver_world(self) -> int:
-        """Hand the world the messages sent to it so far; returns how many."""
-        endpoint = self._endpoints.get(WORLD_ID)
-        count = len(self.to_world)
-        while self.to_world:
-            data = self.to_world.popleft()
-            self.delivered += 1
-            if endpoint is not None:
-                endpoint.deliver(data)  # type: ignore[attr-defined]
-        return count
-
-
-class _RoundEndpoint(MemoryEndpoint):
-    transport: RoundTransport
-
-    def _transmit(self, receiver: int, data: bytes) -> None:
-        if receiver == WORLD_ID:
-            self.transport.to_world.append(data)
-        else:
-            self.transport.queue.append((receiver, data))
-
-
 @dataclass
 class WorldSensing:
     """The occupancy A* planners read (the world itself, in memory); ``version`` counts rounds with motions."""
@@ -266,6 +234,7 @@ class Reconfiguration:
         self.catoms: list[ReconfigurationCatom] = []
         self.authority: RoundAuthority | None = None
         self.world: World | None = None
+        self.initial_world: World | None = None
 
     def prepare(self) -> None:
         config = self.config
@@ -284,19 +253,34 @@ class Reconfiguration:
         world = scaffold.world()
         world.set_faults(self.faults)
         self.world = world
+        self.initial_world = world.copy()
         dead = frozenset(f.module for f in self.faults if isinstance(f, DeadModule))
         setup = ReconfigurationSetup.of(plan, scaffold, dead, config.method)
-        transport = RoundTransport()
-        authority = self.authority = RoundAuthority(transport, world, CellGuard(), verify=config.verify)
+        delivery = self._delivery()
+        try:
+            return self._run(delivery, world, setup, began)
+        finally:
+            delivery.close()
+
+    def _delivery(self) -> RoundDelivery:
+        run = run_id()  # the same length on both transports, so byte counts agree
+        return ZenohRounds(run, self.config.sessions) if self.config.transport == "zenoh" else MemoryRounds(run)
+
+    def _run(self, delivery: RoundDelivery, world: World, setup: ReconfigurationSetup, began: float) -> ReconfigureResult:
+        scenario, plan, config = self.scenario, self.plan, self.config
+        assert scenario is not None and plan is not None
+        authority = self.authority = RoundAuthority(delivery.transport_for(WORLD_ID), world, CellGuard(), verify=config.verify)
         sensing = WorldSensing(world)
         cache = PlanCache(setup.rule)
         clock = VirtualClock()
         catoms = self.catoms = [
-            ReconfigurationCatom(transport, node, self.policy, clock, setup, sensing, cache) for node in sorted(authority.live)
+            ReconfigurationCatom(delivery.transport_for(node), node, self.policy, clock, setup, sensing, cache)
+            for node in sorted(authority.live)
         ]
+        delivery.wait_ready()
         for catom in catoms:
             catom.startup()
-        transport.deliver_world()
+        delivery.deliver_world()
         authority.start()
         leaders = [c.leader for c in catoms if c.leader is not None]
         stall: Stall | None = None
@@ -304,11 +288,11 @@ class Reconfiguration:
         rounds = 0
         while not all(leader.finished for leader in leaders) and rounds < config.max_rounds:
             rounds += 1
-            transport.run_round()
+            delivery.deliver_modules()
             for catom in catoms:
                 if catom.inbox or catom.busy:
                     catom.on_round()
-            transport.deliver_world()
+            delivery.deliver_world()
             if authority.end_round():
                 sensing.version += 1
                 quiet = 0
@@ -335,7 +319,7 @@ class Reconfiguration:
             iterations=len(plan.iterations),
             time_steps=time_steps,
             motions=tally.motions,
-            messages=transport.counter.snapshot(),
+            messages=delivery.snapshot(),
             denials=dict(tally.denials),
             faults=[describe(f) for f in self.faults],
             policy_legs=sum(c.policy_legs for c in catoms),
@@ -350,24 +334,12 @@ class Reconfiguration:
         deadlock = deadlock_in(keeper.wait_links()) if keeper is not None else None
         waiting = [w for c in self.catoms if c.leader is not None for w in c.leader.waiting()]
         stuck = [
-            f"catom {c.node_id} (unit {c.unit}) at {c.cell} cannot reach {c.leg.goal}" for c in self.catoms if c.leg is not None
+            f"catom {c.node_id} (unit {c.unit}) at {c.cell} cannot reach {c.leg.goal}"
+            for c in self.catoms
+            if c.leg is not None
         ]
         return Stall(at, deadlock, tuple(waiting + stuck))
 
 
 def run_reconfiguration(config: ReconfigureConfig) -> ReconfigureResult:
     return Reconfiguration(config).run()
-
-
-__all__ = [
-    "FAULT_KINDS",
-    "N_DIRECTIONS",
-    "TRANSPORTS",
-    "Reconfiguration",
-    "ReconfigurationStalled",
-    "ReconfigureConfig",
-    "ReconfigureResult",
-    "Stall",
-    "draw_faults",
-    "run_reconfiguration",
-]

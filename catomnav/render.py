@@ -64,3 +64,34 @@ def render_scene(
     with atomic_output(out, "wb") as handle:
         fig.savefig(handle, format="png")
     plt.close(fig)
+
+
+def render_before_after(
+    out: str | os.PathLike[str], before: World, after: World, titles: tuple[str, str] = ("before", "after"), title: str = ""
+) -> None:
+    """Two structures side by side on the same axes (a reconfiguration's initial and final shape)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    everything = _xyz([*before.cells, *after.cells])
+    lo, hi = everything.min(axis=0) - 0.5, everything.max(axis=0) + 0.5
+    fig = plt.figure(figsize=(13, 6.5), dpi=110)
+    for k, (world, name) in enumerate(zip((before, after), titles, strict=True)):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        pts = _xyz(world.cells)
+        if len(pts):
+            ax.scatter(*pts.T, s=40, c=pts[:, 2], cmap="viridis", edgecolors="dimgrey", linewidths=0.3, depthshade=True)
+        ax.set_box_aspect(tuple(hi - lo))
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
+        ax.view_init(elev=22, azim=-60)
+        ax.set_title(f"{name} ({len(world)} Catoms)")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_output(out, "wb") as handle:
+        fig.savefig(handle, format="png")
+    plt.close(fig)

@@ -22,7 +22,7 @@ Snapshot shape (plain JSON types; ids are string keys so a snapshot survives ``j
 
 import threading
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any, TypedDict
 
 from .messages import Message
@@ -78,6 +78,12 @@ class MessageCounter:
     def total(self) -> int:
         """Messages sent so far."""
         return self._scalars["total"]
+
+    def sent_to(self, receivers: Collection[int]) -> int:
+        """Messages sent so far to any of ``receivers`` (a round barrier waits for them)."""
+        with self._lock:
+            table = self._tables["by_receiver"]
+            return sum(table.get(str(r), 0) for r in receivers)
 
     @property
     def dropped_total(self) -> int:

@@ -50,23 +50,30 @@ from ..messaging import (
     RunControl,
     Transport,
 )
-from ..planner.build_order import Check, Lookahead, PlanCache, StreamPlan, StreamTask, Upstream, shortest_path
+from ..planner.build_order import Check, Lookahead, PlanCache, StreamPlan, StreamTask, Upstream, cached_reach, shortest_path
 from ..planner.maxflow import MoveKind, ReconfigurationPlan, UnitMove, keeps_connected, mm_neighbours
 from ..planner.traffic_light import LightCoordinator, WaitLink
 from ..sim.faults import NO_FAULTS
 from ..sim.lattice import Cell, world_position
-from ..sim.motion_rules import DEFAULT_RULE, EMPTY, motion_rules
+from ..sim.local_view import LocalView
+from ..sim.motion_rules import DEFAULT_RULE, EMPTY, OCCUPIED, motion_rules
 from ..sim.scaffold import MM_DIRECTIONS, MMCoord, Scaffold, Tiling
 from ..sim.world import Motion, World, feasible_motions
 from .firmware import REPLY_TIMEOUT_S, Catom, Clock
 from .navigator import Navigator, Policy
 
 METHODS = ("rl", "astar")
-STRIDE = 64  # step code of an order: hop * STRIDE + slot
+STRIDE = 64  # step code of an order: see ``step_code``
+CLEAR = 32
+MAX_PATH = 128  # longest MM path a step code can describe
+FROM_PORE, TO_PORE = 1, 2  # a segment starts from / ends on the filling cells of its first / last MM
+CLEAR_DISTANCE = 1.9  # block sizes from the entry: two motions away, the next Catom may come
 BOX = (range(-1, 3), range(-1, 2), range(0, 4))  # the 48-cell box an MM owns, as offsets from its seed
 RL_SLACK = 2  # a policy leg may take this many times the A* length (plus RL_EXTRA) before A* takes over
 RL_EXTRA = 4
 MAX_BACKOFF = 32  # a hop whose plan was not found is searched again after at most this many rounds with motions
+YIELD_AFTER = 4  # rounds without a way before a Catom gives way to an earlier unit's Catom it touches
+YIELD_PAUSE = 6  # rounds it then keeps still
 
 _DIRECTION_NAMES = {d: name for name, d in MM_DIRECTIONS.items()}
 
@@ -81,13 +88,17 @@ def direction_name(a: MMCoord, b: MMCoord) -> str:
     return _DIRECTION_NAMES[(b[0] - a[0], b[1] - a[1], b[2] - a[2])]
 
 
-def step_code(hop: int, slot: int) -> int:
-    """Slot ``slot`` of hop ``hop``: the slot-th Catom to start the hop, or ``count + i`` for the i-th bridge to leave."""
-    return hop * STRIDE + slot
+def step_code(a: int, b: int, slot: int, flags: int = 0) -> int:
+    """Slot ``slot`` of the segment from ``path[a]`` to ``path[b]`` (``flags``: ``FROM_PORE | TO_PORE``): the slot-th
+    Catom to start it, ``count + i`` for the i-th bridge to leave, plus ``CLEAR`` for "clear of the entry"."""
+    return ((a * MAX_PATH + b) * 4 + flags) * STRIDE + slot
 
 
-def decode_step(step: int) -> tuple[int, int]:
-    return divmod(step, STRIDE)
+def decode_step(step: int) -> tuple[int, int, int, int]:
+    """``(a, b, flags, slot)`` of a step code."""
+    segment, slot = divmod(step, STRIDE)
+    segment, flags = divmod(segment, 4)
+    return segment // MAX_PATH, segment % MAX_PATH, flags, slot
 
 
 @dataclass(frozen=True)
@@ -151,24 +162,32 @@ class ReconfigurationSetup:
         """Where the unit's Catoms enter ``path[hop]`` (coming from ``path[hop - 1]``)."""
         return self.tiling.meta_module(path[hop]).entry_cell(direction_name(path[hop - 1], path[hop]))
 
-    def hop_task(self, index: int, hop: int) -> StreamTask:
-        """Hop ``hop`` of unit ``index``: from ``path[hop]`` into ``path[hop + 1]``, inside the boxes of both."""
-        found = self._tasks.get((index, hop))
+    def task(self, index: int, a: int, b: int, flags: int = 0) -> StreamTask:
+        """The segment of unit ``index`` from ``path[a]`` into ``path[b]``, inside the boxes of the MMs between.
+
+        From the source cells (``a == 0``), the filling cells of ``path[a]`` (``FROM_PORE``: the unit
+        gathered there) or the entry of ``path[a]``; to the entry of ``path[b]``, its filling cells
+        (``TO_PORE``), or the target's frame (filling) cells when ``path[b]`` is the target.
+        """
+        key = (index, a, b, flags)
+        found = self._tasks.get(key)
         if found is not None:
             return found
         unit = self.units[index]
         path, tiling = unit.move.path, self.tiling
-        last = hop == len(path) - 2
         finals: tuple[Cell, ...] = ()
-        if last:
+        if b == len(path) - 1:
             target = tiling.meta_module(path[-1], filled=unit.move.kind is MoveKind.FILL)
             finals = target.frame_cells if unit.move.kind is MoveKind.BUILD else target.filling_cells
-        found = self._tasks[(index, hop)] = StreamTask(
-            tiling.seed(path[hop]),
-            box_cells(tiling, path[hop]) | box_cells(tiling, path[hop + 1]),
-            sources=unit.cells if hop == 0 else (),
-            entry=None if hop == 0 else self.entry(path, hop),
-            exit=None if last else self.entry(path, hop + 1),
+        elif flags & TO_PORE:
+            finals = tiling.meta_module(path[b], filled=True).filling_cells
+        sources = unit.cells if a == 0 else tiling.meta_module(path[a], filled=True).filling_cells if flags & FROM_PORE else ()
+        found = self._tasks[key] = StreamTask(
+            tiling.seed(path[a]),
+            frozenset().union(*(box_cells(tiling, m) for m in path[a : b + 1])),
+            sources=sources,
+            entry=None if sources else self.entry(path, a),
+            exit=None if finals else self.entry(path, b),
             finals=finals,
             count=len(unit.members),
         )
@@ -176,6 +195,30 @@ class ReconfigurationSetup:
 
     def n_hops(self, index: int) -> int:
         return len(self.units[index].move.path) - 1
+
+    @cached_property
+    def finals(self) -> tuple[frozenset[Cell], ...]:
+        """The cells each unit ends in (a Catom there never moves again)."""
+        return tuple(frozenset(self.task(u.move.index, 0, self.n_hops(u.move.index)).finals) for u in self.units)
+
+    def transient(self, world: World, index: int, held: set[MMCoord]) -> frozenset[Cell]:
+        """Cells of other units' Catoms that may still move while unit ``index`` holds ``held``: not pivots for it.
+
+        A Catom in its final cell stays; so does one in the frame of a source in or next to an MM
+        the unit holds (the keeper lets no such source start emptying, see :class:`LightKeeper`).
+        """
+        out = []
+        for unit in self.units:
+            if unit.move.index == index:
+                continue
+            source = unit.move.source
+            standing = source in held or any(n in held for n in mm_neighbours(source))
+            finals = self.finals[unit.move.index]
+            for member, start in zip(unit.members, unit.cells, strict=True):
+                cell = world.cell_of(member)
+                if cell not in finals and not (standing and cell == start):
+                    out.append(cell)
+        return frozenset(out)
 
 
 class Sensing(Protocol):
@@ -192,10 +235,12 @@ class LightKeeper:
     """The MM light of every MM, admitting units in the plan's order (a :class:`LightCoordinator` behind a gate).
 
     A request to enter MM ``m`` is passed to the light only when every dependency of the move for
-    entering ``m`` is met (the units before it in ``m`` have left it, or built it); a request for
-    the move's own source also waits for the plan's start dependencies, for the rest of the
-    structure to stay connected without the source, and until no adjacent MM is being emptied: a
-    dismantle order is found on the frames around the source, which must not fall apart meanwhile.
+    entering ``m`` is met (the units before it in ``m`` have left it, or built it), and no MM next
+    to ``m`` is being emptied by another unit. A request for the move's own source (its unit
+    starts emptying it) also waits for the plan's start dependencies, for the rest of the structure
+    to stay connected without the source, until no MM next to it is held or emptied by another
+    unit, and until every earlier unit whose path runs next to it has gone by. So while a unit holds
+    an MM, the frames of the sources next to it stand still: the unit may pivot on them.
     """
 
     def __init__(self, setup: ReconfigurationSetup, node_id: int) -> None:
@@ -205,17 +250,34 @@ class LightKeeper:
         self.structure: set[MMCoord] = set(plan.initial)
         self.left: dict[int, set[MMCoord]] = defaultdict(set)
         self.done: set[int] = set()
-        self.emptying: set[MMCoord] = set()  # sources whose unit has started leaving them
+        self.emptying: dict[MMCoord, int] = {}  # sources whose unit has started leaving them -> that unit
         self.held: list[LightRequest] = []
+        # per source move, the (earlier move, MM next to the source on its path) that must be passed first
+        self.passing_by: dict[int, list[tuple[int, MMCoord]]] = {
+            s.index: [
+                (e.index, m) for e in plan.moves[: s.index] for m in e.path if m in mm_neighbours(s.source) and m != s.source
+            ]
+            for s in plan.moves
+            if s.empties_source
+        }
+
+    def _met(self, move: int, mm: MMCoord | None) -> bool:
+        """Move ``move`` has left ``mm`` (with None: is done)."""
+        return move in self.done or (mm is not None and mm in self.left[move])
 
     def _pending(self, unit: int, mm: MMCoord) -> list[WaitLink]:
         move = self.setup.plan.moves[unit]
         before = None if mm == move.source else mm
-        return [
+        waits = [
             WaitLink(unit, d.move, d.left, light=False)
             for d in move.after
-            if d.before == before and not (d.move in self.done or (d.left is not None and d.left in self.left[d.move]))
+            if d.before == before and not self._met(d.move, d.left)
         ]
+        if before is None and move.empties_source:
+            waits += [WaitLink(unit, e, m, light=False) for e, m in self.passing_by[unit] if not self._met(e, m)]
+        near = [n for n in (mm, *mm_neighbours(mm)) if self.emptying.get(n, unit) != unit]
+        waits += [WaitLink(unit, self.emptying[n], n, light=False) for n in near]
+        return waits
 
     def _admissible(self, msg: LightRequest) -> bool:
         mm = self.setup.tiling.coord_of(msg.target)
@@ -224,10 +286,11 @@ class LightKeeper:
             return False
         if mm != move.source or not move.empties_source:
             return True
+        light = self.coordinator.light
         return (
-            self.coordinator.light.is_green(mm)
+            light.is_green(mm)
             and keeps_connected(self.structure, mm)
-            and not any(n in self.emptying for n in mm_neighbours(mm))
+            and all(light.inside(n) in (None, msg.unit) for n in mm_neighbours(mm))
         )
 
     def on_request(self, msg: LightRequest) -> list[LightGrant]:
@@ -236,7 +299,7 @@ class LightKeeper:
             return []
         move = self.setup.plan.moves[msg.unit]
         if self.setup.tiling.coord_of(msg.target) == move.source and move.empties_source:
-            self.emptying.add(move.source)
+            self.emptying[move.source] = msg.unit
         return self.coordinator.handle(msg)
 
     def on_release(self, msg: LightRelease) -> list[LightGrant]:
@@ -246,7 +309,7 @@ class LightKeeper:
         self.left[msg.unit].add(mm)
         if mm == move.source and move.empties_source:
             self.structure.discard(mm)
-            self.emptying.discard(mm)
+            self.emptying.pop(mm, None)
         if mm == move.target:
             self.done.add(msg.unit)
             self.structure.add(mm)
@@ -288,15 +351,21 @@ Action = Order | LightCall
 
 @dataclass
 class _Hop:
+    """One segment of a unit's path, ``path[a]`` to ``path[b]`` (a single hop unless merged), and how far it got."""
+
+    a: int
+    b: int
     task: StreamTask
+    flags: int = 0  # FROM_PORE, TO_PORE
     plan: StreamPlan | None = None
     queue: list[int] = field(default_factory=list)  # Catoms at the entry, in order of arrival
-    started: int = 0  # Catoms given their order of this hop
+    started: int = 0  # Catoms given their order of this segment
     passed: int = 0  # non-bridge Catoms that reached the demand
     parked: dict[Cell, int] = field(default_factory=dict)  # bridge cell -> Catom parked there
     unwound: int = 0  # bridges told to leave
     done: int = 0  # Catoms that reached the demand (exit or final cell)
-    in_flight: bool = False  # a Catom of this hop is on its way (one at a time: the plan was checked so)
+    in_flight: bool = False  # a Catom of this segment is on its way (one at a time: the plan was checked so)
+    clear: bool = True  # ... and is far enough from the entry for the next one to come
     failed: int = -1  # sensing version at which the last search failed
     backoff: int = 1  # versions to wait before searching again (doubles on each failure)
 
@@ -309,12 +378,27 @@ class _Hop:
         """Every Catom that is not a bridge has reached the demand, and every bridge is parked."""
         return self.passed == self.task.count - self.n_bridges and len(self.parked) == self.n_bridges
 
+    @property
+    def untouched(self) -> bool:
+        return self.plan is None and not self.queue and self.started == 0
+
+    @property
+    def finished(self) -> bool:
+        return self.done == self.task.count
+
+    def step(self, slot: int) -> int:
+        return step_code(self.a, self.b, slot, self.flags)
+
 
 class UnitLeader:
-    """Walks unit ``index`` along its MM path; every method returns the actions to take.
+    """Walks unit ``index`` along its MM path, segment by segment; every method returns the actions to take.
 
-    Lights are asked for one at a time, in path order (a grant then always answers the one request
-    out): the two MMs of hop 0 at the start, and the MM after next once a hop has its plan.
+    Catoms stream through each hop one after the other, the first ones parking as bridges when the
+    plan says so. When a hop finds no such plan (typically: its bridges and those of the next hop
+    cannot stand together while Catoms still come through), the unit parks on the filling cells of
+    the next MM instead and makes the next hop from there once all ten are in. Lights are asked for
+    one at a time, in path order (a grant always answers the one request out): the first hop's at
+    the start, the next hop's once a hop has its plan.
     """
 
     def __init__(self, setup: ReconfigurationSetup, index: int, sensing: Sensing, cache: PlanCache) -> None:
@@ -324,17 +408,17 @@ class UnitLeader:
         self.path = self.unit.move.path
         self.sensing = sensing
         self.cache = cache
-        self.hops = [_Hop(setup.hop_task(index, h)) for h in range(setup.n_hops(index))]
+        self.hops = [_Hop(h, h + 1, setup.task(index, h, h + 1)) for h in range(setup.n_hops(index))]
         self.granted: set[MMCoord] = set()
         self.asked: MMCoord | None = None  # the request out
         self.to_ask: list[MMCoord] = []
-        self.settled: set[int] = set()  # members standing still where the plan put them (bridges, final cells)
+        self.settled: dict[int, Cell] = {}  # members standing still where the plan put them (bridges, final cells)
         self.finished = False
 
-    def _request(self, mm: MMCoord) -> list[Action]:
-        if mm in self.granted or mm == self.asked or mm in self.to_ask:
-            return []
-        self.to_ask.append(mm)
+    def _request(self, mms: tuple[MMCoord, ...]) -> list[Action]:
+        for mm in mms:
+            if mm not in self.granted and mm != self.asked and mm not in self.to_ask:
+                self.to_ask.append(mm)
         return self._next_request()
 
     def _next_request(self) -> list[Action]:
@@ -348,7 +432,7 @@ class UnitLeader:
         return self.asked is not None or bool(self.granted)
 
     def start(self) -> list[Action]:
-        return self._request(self.path[0]) + self._request(self.path[1])
+        return self._request(self.path[:2])
 
     def on_grant(self) -> list[Action]:
         """The request out was granted."""
@@ -359,17 +443,19 @@ class UnitLeader:
 
     @property
     def waiting_for_plan(self) -> bool:
-        """A hop could start but no plan was found yet: worth trying again once the occupancy changed."""
-        return any(hop.plan is None and self._ready(h) for h, hop in enumerate(self.hops))
+        """A segment could start but no plan was found yet: worth trying again once the occupancy changed."""
+        return any(hop.plan is None and self._ready(i) for i, hop in enumerate(self.hops))
 
-    def _ready(self, h: int) -> bool:
-        hop = self.hops[h]
-        lights = self.path[h] in self.granted and self.path[h + 1] in self.granted
-        return lights and (h == 0 or bool(hop.queue))
+    def _ready(self, i: int) -> bool:
+        hop = self.hops[i]
+        lights = all(m in self.granted for m in self.path[hop.a : hop.b + 1])
+        if hop.flags & FROM_PORE:
+            return lights and self.hops[i - 1].finished
+        return lights and (hop.a == 0 or bool(hop.queue))
 
-    def _plan(self, h: int) -> StreamPlan | None:
-        """Search hop ``h``'s plan on the occupancy of the moment, the unit's moving Catoms taken out."""
-        hop, sensing = self.hops[h], self.sensing
+    def _plan(self, i: int) -> StreamPlan | None:
+        """Search segment ``i``'s plan on the occupancy of the moment, the unit's moving Catoms taken out."""
+        hop, sensing = self.hops[i], self.sensing
         if hop.failed >= 0 and sensing.version < hop.failed + hop.backoff:
             return None
         world = sensing.world
@@ -377,92 +463,125 @@ class UnitLeader:
         for member in self.unit.members:
             if member not in self.settled:
                 states.set(world.cell_of(member), EMPTY)
+        no_pivot = self.setup.transient(world, self.index, self.granted)
         upstream = None
-        before = self.hops[h - 1] if h else None
-        if before is not None and before.plan is not None and before.done < before.task.count:
+        before = self.hops[i - 1] if i else None
+        if before is not None and before.plan is not None and not before.finished:
             parked = before.plan.unwind[before.unwound :]
             for cell in parked:
                 states.set(cell, EMPTY)  # the check puts them back where they matter
             passing = before.passed < before.task.count - before.n_bridges
-            upstream = Upstream(before.task, parked, passing, hop.task, self.setup.rule)
+            upstream = Upstream(before.task, parked, passing, hop.task, self.setup.rule, no_pivot)
         check: Check | None = upstream
-        if h + 1 < len(self.hops):
-            check = Lookahead(hop.task, self.hops[h + 1].task, upstream, self.setup.rule)
-        found = self.cache.plan(states, hop.task, check)
+        if i + 1 < len(self.hops) and hop.task.exit is not None:
+            after = self.hops[i + 1]
+            ahead = self.setup.transient(world, self.index, self.granted | set(self.path[after.a : after.b + 1]))
+            check = Lookahead(hop.task, after.task, upstream, self.setup.rule, no_pivot=ahead)
+        found = self.cache.plan(states, hop.task, check, no_pivot)
         if found is None:
             hop.backoff = 1 if hop.failed < 0 else min(2 * hop.backoff, MAX_BACKOFF)
             hop.failed = sensing.version
         return found
 
+    def _park(self, i: int) -> bool:
+        """Segment ``i`` found no streaming plan: let it end on the next MM's filling cells, and the next start there."""
+        hop = self.hops[i]
+        if hop.task.exit is None or i + 1 >= len(self.hops) or not self.hops[i + 1].untouched:
+            return False
+        after = self.hops[i + 1]
+        hop.flags |= TO_PORE
+        hop.task = self.setup.task(self.index, hop.a, hop.b, hop.flags)
+        hop.failed, hop.backoff = -1, 1
+        after.flags |= FROM_PORE
+        after.task = self.setup.task(self.index, after.a, after.b, after.flags)
+        return True
+
     def advance(self) -> list[Action]:
-        """Start what can start: hop plans whose lights are green, then the next Catom of every idle hop."""
+        """Start what can start: plans of segments whose lights are green, then the next Catom of every idle segment."""
         actions: list[Action] = []
-        for h, hop in enumerate(self.hops):
-            if hop.plan is None and self._ready(h):
-                hop.plan = self._plan(h)
-                if hop.plan is not None and h + 2 < len(self.path):
-                    actions += self._request(self.path[h + 2])
-            exit_taken = h + 1 < len(self.hops) and bool(self.hops[h + 1].queue)
-            if hop.plan is None or hop.in_flight or exit_taken:
-                continue  # one Catom on its way per hop, and only towards a free exit
-            if hop.started < hop.task.count and (h == 0 or hop.queue):
-                actions.append(self._order_start(h))
-            elif hop.through and hop.unwound < hop.n_bridges:
-                actions.append(self._order_unwind(h))
+        i = 0
+        while i < len(self.hops):
+            hop = self.hops[i]
+            if hop.plan is None and self._ready(i):
+                hop.plan = self._plan(i)
+                if hop.plan is None and self._park(i):
+                    continue
+                if hop.plan is not None and i + 1 < len(self.hops):
+                    after = self.hops[i + 1]
+                    actions += self._request(self.path[after.a : after.b + 1])
+            after = self.hops[i + 1] if i + 1 < len(self.hops) else None
+            exit_taken = after is not None and (bool(after.queue) or not after.clear)
+            if hop.plan is not None and not hop.in_flight and not exit_taken:  # one at a time, towards a free exit
+                if hop.started < hop.task.count and (hop.task.sources or hop.queue):
+                    actions.append(self._order_start(i))
+                elif hop.through and hop.unwound < hop.n_bridges:
+                    actions.append(self._order_unwind(i))
+            i += 1
         return actions
 
-    def _order_start(self, h: int) -> Order:
-        """The order of the next Catom to start hop ``h``: the next source cell of the plan, or the next arrival."""
-        hop = self.hops[h]
+    def _order_start(self, i: int) -> Order:
+        """The order of the next Catom to start segment ``i``: the next source cell of the plan, or the next arrival."""
+        hop = self.hops[i]
         assert hop.plan is not None
         slot = hop.started
         hop.started += 1
         hop.in_flight = True
-        catom = self.unit.members[self.unit.cells.index(hop.plan.sources[slot])] if h == 0 else hop.queue.pop(0)
-        return Order(catom, step_code(h, slot), hop.plan.goal_of(slot, hop.task))
+        hop.clear = bool(hop.task.sources)
+        if hop.a == 0:
+            catom = self.unit.members[self.unit.cells.index(hop.plan.sources[slot])]
+        elif hop.task.sources:
+            catom = next(m for m, c in self.settled.items() if c == hop.plan.sources[slot])
+            del self.settled[catom]
+        else:
+            catom = hop.queue.pop(0)
+        return Order(catom, hop.step(slot), hop.plan.goal_of(slot, hop.task))
 
-    def _order_unwind(self, h: int) -> Order:
-        hop = self.hops[h]
+    def _order_unwind(self, i: int) -> Order:
+        hop = self.hops[i]
         assert hop.plan is not None
         bridge = hop.plan.unwind[hop.unwound]
         catom = hop.parked[bridge]
-        self.settled.discard(catom)
+        del self.settled[catom]
         hop.in_flight = True
-        order = Order(catom, step_code(h, hop.task.count + hop.unwound), hop.plan.unwind_goal(bridge, hop.task))
+        order = Order(catom, hop.step(hop.task.count + hop.unwound), hop.plan.unwind_goal(bridge, hop.task))
         hop.unwound += 1
         return order
 
     def on_reached(self, catom: int, step: int) -> list[Action]:
-        """``catom`` is where step ``step`` sent it."""
-        h, slot = decode_step(step)
-        hop = self.hops[h]
+        """``catom`` is where step ``step`` sent it (or, for a slot past ``CLEAR``, two motions away from the entry)."""
+        a, b, _, slot = decode_step(step)
+        i = next(k for k, hop in enumerate(self.hops) if (hop.a, hop.b) == (a, b))
+        hop = self.hops[i]
         plan, task = hop.plan, hop.task
         assert plan is not None
+        if slot >= CLEAR:
+            hop.clear = True
+            return self.advance()
         hop.in_flight = False
+        hop.clear = True
         actions: list[Action] = []
         if slot < hop.n_bridges:
             hop.parked[plan.bridges[slot]] = catom
-            self.settled.add(catom)
+            self.settled[catom] = plan.bridges[slot]
         elif slot < task.count:
             hop.passed += 1
-            actions += self._demand_reached(h, catom, plan.goal_of(slot, task))
+            actions += self._demand_reached(i, catom, plan.goal_of(slot, task))
         else:
-            actions += self._demand_reached(h, catom, plan.unwind_goal(plan.unwind[slot - task.count], task))
+            actions += self._demand_reached(i, catom, plan.unwind_goal(plan.unwind[slot - task.count], task))
         return actions + self.advance()
 
-    def _demand_reached(self, h: int, catom: int, goal: Cell) -> list[Action]:
-        hop = self.hops[h]
+    def _demand_reached(self, i: int, catom: int, goal: Cell) -> list[Action]:
+        hop = self.hops[i]
         hop.done += 1
         actions: list[Action] = []
         if goal == hop.task.exit:
-            self.hops[h + 1].queue.append(catom)
+            self.hops[i + 1].queue.append(catom)
         else:
-            self.settled.add(catom)
-        if hop.done == hop.task.count:
-            actions.append(LightCall(self.path[h], release=True))
-            if h == len(self.hops) - 1:
-                actions.append(LightCall(self.path[h + 1], release=True))
-                self.finished = True
+            self.settled[catom] = goal
+        if hop.finished:
+            last = i == len(self.hops) - 1
+            actions += [LightCall(m, release=True) for m in self.path[hop.a : hop.b + last]]
+            self.finished = last
         return actions
 
     def waiting(self) -> list[str]:
@@ -472,14 +591,13 @@ class UnitLeader:
         if self.asked is not None:
             return [f"unit {self.index} waits for the light of MM {self.asked}"]
         out = []
-        for h, hop in enumerate(self.hops):
-            if hop.plan is None and self._ready(h):
-                out.append(f"unit {self.index} hop {h} ({self.path[h]} -> {self.path[h + 1]}): no placement found")
+        for i, hop in enumerate(self.hops):
+            where = f"unit {self.index} {self.path[hop.a]} -> {self.path[hop.b]}"
+            if hop.plan is None and self._ready(i):
+                out.append(f"{where}: no placement found")
             elif hop.plan is not None and hop.done < hop.task.count:
-                out.append(
-                    f"unit {self.index} hop {h} ({self.path[h]} -> {self.path[h + 1]}): {hop.done}/{hop.task.count} through,"
-                    f" {len(hop.parked) - hop.unwound} bridge(s) parked"
-                )
+                bridges = len(hop.parked) - hop.unwound
+                out.append(f"{where}: {hop.done}/{hop.task.count} through, {bridges} bridge(s) parked")
         return out
 
 
@@ -493,10 +611,15 @@ class _Leg:
     step: int
     goal: Cell
     region: frozenset[Cell]
+    refill: Cell | None = None  # the entry left behind, where the next Catom of the unit will arrive
+    cleared: bool = True  # told the leader it is clear of the entry (or need not)
     blocked: set[tuple[Cell, Cell]] = field(default_factory=set)  # motions the world refused (rules or a fault)
     path: list[Cell] | None = None
     tried: int = -1  # sensing version of the last failed path search
     policy: bool = False  # the policy drives this leg (until it fails)
+    trail: list[Cell] = field(default_factory=list)  # cells left behind on this leg
+    stuck: int = 0  # rounds in a row without a way
+    pause: int = 0  # rounds to stay put after giving way
 
 
 class ReconfigurationCatom(Catom):
@@ -633,7 +756,11 @@ class ReconfigurationCatom(Catom):
     # --- going somewhere -------------------------------------------------------------------
     def _start_leg(self, step: int, goal: Cell) -> None:
         assert self.unit is not None and self.cell is not None
-        self.leg = _Leg(step, goal, self.setup.hop_task(self.unit, decode_step(step)[0]).region)
+        a, b, flags, slot = decode_step(step)
+        task = self.setup.task(self.unit, a, b, flags)
+        at_entry = task.entry is not None and self.cell == task.entry and slot < task.count
+        followed = at_entry and slot < task.count - 1
+        self.leg = _Leg(step, goal, task.region, task.entry if followed else None, cleared=not at_entry)
         if self.cell == goal:
             self._arrive()
         elif self.setup.method == "rl" and self.policy is not None:
@@ -657,9 +784,66 @@ class ReconfigurationCatom(Catom):
             self.moving = True  # until the decision is made; ``_stop`` clears it if no motion comes of it
             self._next_decision()
             return
+        if leg.pause:
+            leg.pause -= 1
+            return
         found = self._astar_step(leg)
+        if found is None:
+            leg.stuck += 1
+            found = self._give_way(leg) if leg.stuck >= YIELD_AFTER else None
         if found is not None:
             self._request(found.target, found.pivot)
+
+    def _give_way(self, leg: _Leg) -> Motion | None:
+        """Stuck next to a Catom of an earlier unit (which has the way): step back, and keep still for a while.
+
+        Two units' Catoms can block each other across the border of their MMs; the later unit's
+        yields first, so such a standoff has a way out. Stuck three times as long, a Catom gives
+        way to any unit's Catom it touches (the other may have no motion left). Back along its own
+        trail if it can, else to the free cell farthest from the Catoms it gives way to.
+        """
+        assert self.cell is not None and self.unit is not None
+        unit_of = self.setup.unit_of
+        patient = leg.stuck >= 3 * YIELD_AFTER
+        ahead = [m for m in self.neighbours.values() if m in unit_of and (patient or unit_of[m] < self.unit)]
+        if not ahead:
+            return None
+        world = self.sensing.world
+        moves = [
+            m
+            for m in feasible_motions(world.states, self.rules, self.node_id, self.cell, NO_FAULTS)
+            if m.target in leg.region and (self.cell, m.target) not in leg.blocked
+        ]
+        if not moves:
+            return None
+        back = leg.trail[-1] if leg.trail else None
+        others = [world.cell_of(m) for m in ahead]
+        best = max(moves, key=lambda m: (m.target == back, min(math.dist(m.target, c) for c in others)))
+        leg.stuck = 0
+        leg.pause = YIELD_PAUSE
+        leg.path = None
+        return best
+
+    def _decide(self, view: LocalView) -> None:
+        """The policy picks among the motions its view offers, masked to those after which the goal stays reachable.
+
+        A rotation is not always reversible: unmasked, a policy that has only seen a small scaffold
+        can take a Catom into a pocket with no way on, where not even A* could help any more.
+        """
+        leg, navigator = self.leg, self.navigator
+        if leg is not None and navigator is not None and self.cell is not None:
+            states = self.sensing.world.states
+            states.set(self.cell, EMPTY)
+            try:
+                navigator.allowed = {
+                    m.target
+                    for m in view.believed_motions(self.rules)
+                    if m.target in leg.region
+                    and (m.target == leg.goal or leg.goal in cached_reach(states, self.rules, m.target, leg.region))
+                }
+            finally:
+                states.set(self.cell, OCCUPIED)
+        super()._decide(view)
 
     def _stop(self) -> None:
         """The policy's leg is over: at the goal, or A* takes over from here."""
@@ -683,11 +867,18 @@ class ReconfigurationCatom(Catom):
         if path is None or path[0] != self.cell or not any(m.target == path[1] for m in motions):
             if leg.tried == self.sensing.version:
                 return None
-            path = leg.path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, frozenset(leg.blocked))
+            blocked = frozenset(leg.blocked)
+            path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, blocked, leg.refill)
+            if path is None and leg.refill is not None:
+                path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, blocked)
+            leg.path = path
             if path is None:
                 leg.tried = self.sensing.version
                 return None
-        return next(m for m in motions if m.target == path[1])
+        found = next((m for m in motions if m.target == path[1]), None)
+        if found is None:
+            leg.path = None
+        return found
 
     def _request(self, target: Cell, pivot: Cell) -> None:
         self._seq += 1
@@ -701,7 +892,16 @@ class ReconfigurationCatom(Catom):
             return
         self.moving = False
         self.motions += 1
+        if self.cell is not None:
+            leg.trail.append(self.cell)
         self.cell = msg.cell
+        leg.stuck = 0
+        if not leg.cleared and msg.cell != leg.goal:
+            a, b, flags, slot = decode_step(leg.step)
+            entry = self.setup.task(self.unit, a, b, flags).entry  # type: ignore[arg-type]
+            if math.dist(world_position(msg.cell, 1.0), world_position(entry, 1.0)) >= CLEAR_DISTANCE:  # type: ignore[arg-type]
+                leg.cleared = True
+                self._tell_leader(step_code(a, b, slot + CLEAR, flags))
         if leg.policy and self.navigator is not None:
             super().on_motion_done(msg)  # the navigator moves on, or stops (``_stop``) at its goal or budget
             return

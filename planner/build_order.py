@@ -27,15 +27,18 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
+from functools import cache
 from typing import Protocol
 
-from ..sim.lattice import Cell, connected_without, world_position
+import numpy as np
+
+from ..sim.lattice import Cell, connected_without, neighbours, world_position
 from ..sim.motion_rules import DEFAULT_RULE, EMPTY, OCCUPIED, MotionRules, motion_rules
 from ..sim.world import StateArray
 
 MAX_BRIDGES = 3
 BRANCHING = 30  # candidate cells tried per choice, best first
-BUDGET = 30000  # reachability searches per plan (its checks included) before the search gives up
+BUDGET = 60000  # reachability searches per plan (its checks included) before the search gives up
 
 Reach = dict[Cell, int]  # reachable cell -> number of motions
 
@@ -116,6 +119,22 @@ class StreamPlan:
         return self.finals[task.count - len(self.bridges) + self.unwind.index(bridge)]
 
 
+def _targets(states: StateArray, rules: MotionRules, cell: Cell, no_pivot: frozenset[Cell]) -> list[Cell]:
+    """Cells one motion from ``cell`` takes a Catom to, on pivots not in ``no_pivot``."""
+    x, y, z = cell
+    p = z & 1
+    targets, pivots = rules.target_offsets[p], rules.pivot_offsets[p]
+    out = []
+    for k in rules.feasible_links(p, states.neighbourhood(rules, cell)):
+        if no_pivot:
+            po = pivots[k]
+            if (x + po[0], y + po[1], z + po[2]) in no_pivot:
+                continue
+        o = targets[k]
+        out.append((x + o[0], y + o[1], z + o[2]))
+    return out
+
+
 def reachable(
     states: StateArray,
     rules: MotionRules,
@@ -123,12 +142,16 @@ def reachable(
     region: frozenset[Cell],
     blocked: frozenset[tuple[Cell, Cell]] = frozenset(),
     refill: bool = False,
+    no_pivot: frozenset[Cell] = frozenset(),
 ) -> Reach:
     """Cells of ``region`` that one Catom in ``start`` reaches, the others static (``start`` is read as empty).
 
     ``blocked`` motions (source, target) are known to fail (a fault the Catom ran into). With
     ``refill`` the start cell is taken again as soon as the Catom has left it (the next Catom of a
-    stream arrives there), so only the first motion may count on it being empty.
+    stream arrives there), so only the first motion may count on it being empty. Catoms in
+    ``no_pivot`` are obstacles but never pivots: they may leave meanwhile, and since a motion
+    needs nothing of the other cells but that they be empty, a way that pivots only on the others
+    stays open when they go.
     """
     index = states.index(start)
     before = states.flat[index]
@@ -140,13 +163,8 @@ def reachable(
             cell = frontier.popleft()
             if refill and cell != start:
                 states.flat[index] = OCCUPIED
-            x, y, z = cell
-            p = z & 1
-            targets = rules.target_offsets[p]
             d = depth[cell] + 1
-            for k in rules.feasible_links(p, states.neighbourhood(rules, cell)):
-                o = targets[k]
-                t = (x + o[0], y + o[1], z + o[2])
+            for t in _targets(states, rules, cell, no_pivot):
                 if t in region and t not in depth and (cell, t) not in blocked:
                     depth[t] = d
                     frontier.append(t)
@@ -155,10 +173,80 @@ def reachable(
         states.flat[index] = before
 
 
-def reachable_stream(states: StateArray, rules: MotionRules, entry: Cell, region: frozenset[Cell]) -> Reach:
+@cache
+def rule_window(region: frozenset[Cell], rules: MotionRules) -> frozenset[Cell]:
+    """``region`` and every cell the motion rules read from a Catom in it."""
+    return frozenset({(c[0] + o[0], c[1] + o[1], c[2] + o[2]) for c in region for o in rules.offsets(c[2] & 1)} | region)
+
+
+class _ReachMemo:
+    """Reachability answers by (start, region, refill, occupancy the search reads): searches ask the same often.
+
+    The key holds the states of every cell the rules may read from the region (and the
+    ``no_pivot`` set), so an answer is reused only for the very same situation.
+    """
+
+    LIMIT = 20_000
+
+    def __init__(self) -> None:
+        self._answers: dict[tuple, Reach] = {}
+        self._windows: dict[tuple[int, int, str], np.ndarray] = {}
+        self.hits = 0
+
+    def _window(self, states: StateArray, rules: MotionRules, region: frozenset[Cell]) -> np.ndarray:
+        key = (hash(region), states.flat.size, rules.variant.name)
+        found = self._windows.get(key)
+        if found is None:
+            cells = rule_window(region, rules)
+            found = np.array(sorted(states.index(c) for c in cells if states.grid.contains(c)), dtype=np.intp)
+            if len(self._windows) > 4096:
+                self._windows.clear()
+            self._windows[key] = found
+        return found
+
+    def reach(
+        self,
+        states: StateArray,
+        rules: MotionRules,
+        start: Cell,
+        region: frozenset[Cell],
+        refill: bool,
+        no_pivot: frozenset[Cell],
+    ) -> Reach:
+        occupancy = states.flat[self._window(states, rules, region)].tobytes()
+        key = (start, refill, hash(region), hash(no_pivot), occupancy)
+        found = self._answers.get(key)
+        if found is not None:
+            self.hits += 1
+            return found
+        found = reachable(states, rules, start, region, refill=refill, no_pivot=no_pivot)
+        if len(self._answers) >= self.LIMIT:
+            self._answers.clear()
+        self._answers[key] = found
+        return found
+
+
+_MEMO = _ReachMemo()
+
+
+def cached_reach(
+    states: StateArray,
+    rules: MotionRules,
+    start: Cell,
+    region: frozenset[Cell],
+    refill: bool = False,
+    no_pivot: frozenset[Cell] = frozenset(),
+) -> Reach:
+    """:func:`reachable`, answered from a memo of the very same situations (the searches ask the same often)."""
+    return _MEMO.reach(states, rules, start, region, refill, no_pivot)
+
+
+def reachable_stream(
+    states: StateArray, rules: MotionRules, entry: Cell, region: frozenset[Cell], no_pivot: frozenset[Cell] = frozenset()
+) -> Reach:
     """Cells a Catom leaving ``entry`` reaches whether or not the next Catom of the stream arrives behind it."""
-    alone = reachable(states, rules, entry, region)
-    followed = reachable(states, rules, entry, region, refill=True)
+    alone = _MEMO.reach(states, rules, entry, region, False, no_pivot)
+    followed = _MEMO.reach(states, rules, entry, region, True, no_pivot)
     return {c: d for c, d in alone.items() if c in followed}
 
 
@@ -169,24 +257,31 @@ def shortest_path(
     goal: Cell,
     region: frozenset[Cell],
     blocked: frozenset[tuple[Cell, Cell]] = frozenset(),
+    taken: Cell | None = None,
+    no_pivot: frozenset[Cell] = frozenset(),
 ) -> list[Cell] | None:
-    """A shortest cell path from ``start`` to ``goal`` inside ``region`` (breadth first), or None."""
+    """A shortest cell path from ``start`` to ``goal`` inside ``region`` (breadth first), or None.
+
+    ``taken`` is read as occupied but is no pivot (a cell about to be taken again, e.g. the entry
+    the next Catom arrives at); ``no_pivot`` as in :func:`reachable`.
+    """
     if start == goal:
         return [start]
+    if taken is not None:
+        no_pivot = no_pivot | {taken}
     index = states.index(start)
     before = states.flat[index]
     states.flat[index] = EMPTY
+    filled = None if taken is None or taken == start else states.index(taken)
+    held = None if filled is None else states.flat[filled]
+    if filled is not None:
+        states.flat[filled] = OCCUPIED
     try:
         parent: dict[Cell, Cell] = {start: start}
         frontier = deque([start])
         while frontier:
             cell = frontier.popleft()
-            x, y, z = cell
-            p = z & 1
-            targets = rules.target_offsets[p]
-            for k in rules.feasible_links(p, states.neighbourhood(rules, cell)):
-                o = targets[k]
-                t = (x + o[0], y + o[1], z + o[2])
+            for t in _targets(states, rules, cell, no_pivot):
                 if t in region and t not in parent and (cell, t) not in blocked:
                     parent[t] = cell
                     if t == goal:
@@ -198,6 +293,8 @@ def shortest_path(
         return None
     finally:
         states.flat[index] = before
+        if filled is not None:
+            states.flat[filled] = held
 
 
 def _distance(a: Cell, b: Cell) -> float:
@@ -273,6 +370,7 @@ class Upstream:
     passing: bool
     downstream: StreamTask
     rule: str = DEFAULT_RULE
+    no_pivot: frozenset[Cell] = frozenset()
 
     @property
     def region(self) -> frozenset[Cell]:
@@ -292,8 +390,9 @@ class Upstream:
 
         def reaches(start: Cell, goal: Cell | None, task: StreamTask, stream: bool = False) -> bool:
             budget.spend(1 + stream)
-            way = reachable_stream if stream else reachable
-            return goal in way(states, rules, start, task.region)
+            if stream:
+                return goal in reachable_stream(states, rules, start, task.region, self.no_pivot)
+            return goal in _MEMO.reach(states, rules, start, task.region, False, self.no_pivot)
 
         for cell in self.parked:
             states.set(cell, OCCUPIED)
@@ -335,7 +434,8 @@ class Lookahead:
     after: StreamTask
     inner: Upstream | None = None
     rule: str = DEFAULT_RULE
-    budget: int = 4000
+    budget: int = 20000
+    no_pivot: frozenset[Cell] = frozenset()
 
     @property
     def region(self) -> frozenset[Cell]:
@@ -352,10 +452,12 @@ class Lookahead:
         if phase is not Phase.DONE:
             return True
         work = states.copy()
-        upstream = Upstream(self.task, bridges, True, self.after, self.rule)
+        upstream = Upstream(self.task, bridges, True, self.after, self.rule, self.no_pivot)
         nested = Budget(min(self.budget, budget.left))
         try:
-            found = plan_stream(work, self.after, rule=self.rule, check=upstream, budget=nested, max_bridges=2)
+            found = plan_stream(
+                work, self.after, rule=self.rule, check=upstream, budget=nested, max_bridges=2, no_pivot=self.no_pivot
+            )
         finally:
             budget.spend(min(self.budget, budget.left) - max(nested.left, 0))
         return found is not None
@@ -371,6 +473,7 @@ class _Search:
     n_bridges: int
     check: Check | None
     budget: Budget
+    no_pivot: frozenset[Cell] = frozenset()
     dynamic: set[Cell] = field(default_factory=set)  # unit cells occupied in the working states
     failed: set[tuple] = field(default_factory=set)
 
@@ -378,8 +481,8 @@ class _Search:
         self.budget.spend()
         if start == self.task.entry:
             self.budget.spend()
-            return reachable_stream(self.states, self.rules, start, self.task.region)
-        return reachable(self.states, self.rules, start, self.task.region)
+            return reachable_stream(self.states, self.rules, start, self.task.region, self.no_pivot)
+        return _MEMO.reach(self.states, self.rules, start, self.task.region, False, self.no_pivot)
 
     def set(self, cell: Cell, occupied: bool) -> None:
         self.states.set(cell, OCCUPIED if occupied else EMPTY)
@@ -389,8 +492,21 @@ class _Search:
         return self.states.get(cell) == OCCUPIED
 
     def may_leave(self, cell: Cell) -> bool:
-        """The structure stays in one piece without the Catom in ``cell`` (other units' Catoms included)."""
-        return connected_without(cell, self.occupied)
+        """The structure stays in one piece without the Catom in ``cell`` (other units' Catoms included).
+
+        Only the cells the rules read around the region are looked at, the rest of the structure
+        taken as connected: the answer then depends on nothing outside that window, which is what
+        a cached plan is keyed on.
+        """
+        window = rule_window(self.task.region, self.rules)
+
+        def inside(c: Cell) -> bool:
+            return c in window and self.states.get(c) == OCCUPIED
+
+        def escapes(c: Cell) -> bool:
+            return any(n not in window for n in neighbours(c))
+
+        return connected_without(cell, inside, escapes)
 
     def admissible(self, phase: Phase, bridges: tuple[Cell, ...], taken: Cell | None = None) -> bool:
         return self.check is None or self.check(phase, self.states, taken, bridges, self.budget)
@@ -454,12 +570,26 @@ class _Search:
         return None
 
     def bridge_cells(self, found: Reach, origin: Cell) -> list[Cell]:
+        """Bridge candidates among the cells reached, those that bring the next Catom nearest to the demand first.
+
+        A bridge is a pivot for the Catoms after it: what it is worth shows in how close to the exit
+        (or the final cells) the next Catom gets with it standing.
+        """
         task = self.task
         excluded = {task.entry, task.exit, *task.finals, *task.sources}
-        target = task.exit if task.exit is not None else task.finals[0]
-        cells = [c for c in found if c not in excluded and c not in self.dynamic and c != origin]
-        cells.sort(key=lambda c: (_distance(c, target), c))
-        return cells[:BRANCHING]
+        targets = [task.exit] if task.exit is not None else [f for f in task.finals if f not in self.dynamic]
+        start = task.entry if task.entry is not None else origin
+        scored = []
+        for cell in found:
+            if cell in excluded or cell in self.dynamic or cell == origin:
+                continue
+            self.states.set(cell, OCCUPIED)
+            ahead = self.reach(start) if task.entry is not None else found
+            self.states.set(cell, EMPTY)
+            gap = min(_distance(c, t) for c in ahead for t in targets)
+            scored.append((gap, -len(ahead), _distance(cell, targets[0]), cell))
+        scored.sort()
+        return [cell for *_, cell in scored[:BRANCHING]]
 
     def step(
         self,
@@ -553,17 +683,19 @@ def plan_stream(
     check: Check | None = None,
     max_bridges: int = MAX_BRIDGES,
     budget: int | Budget = BUDGET,
+    no_pivot: frozenset[Cell] = frozenset(),
 ) -> StreamPlan | None:
     """A plan for ``task`` on the occupancy ``states`` (the unit's own moving Catoms not in it), fewest bridges first.
 
     ``check`` is asked about the intermediate occupancies (what must stay possible meanwhile, e.g.
-    the previous hop's last Catoms getting through, see :class:`Upstream`). None when no plan with
-    up to ``max_bridges`` bridges is found within ``budget`` reachability searches (checks included).
+    the previous hop's last Catoms getting through, see :class:`Upstream`). Catoms in ``no_pivot``
+    may leave meanwhile: the plan never pivots on them (see :func:`reachable`). None when no plan
+    with up to ``max_bridges`` bridges is found within ``budget`` reachability searches (checks included).
     """
     rules = motion_rules(rule)
     spend = budget if isinstance(budget, Budget) else Budget(budget)
     for n_bridges in range(max_bridges + 1):
-        search = _Search(states.copy(), rules, task, n_bridges, check, spend)
+        search = _Search(states.copy(), rules, task, n_bridges, check, spend, no_pivot)
         try:
             found = search.run()
         except _GiveUp:
@@ -587,12 +719,12 @@ class PlanCache:
         """The cells the rules may read from the relative ``region`` (sorted): what the key must hold."""
         found = self._windows.get(shape)
         if found is None:
-            rules = motion_rules(self.rule)
-            cells = {(c[0] + o[0], c[1] + o[1], c[2] + o[2]) for c in region for o in rules.offsets(c[2] & 1)}
-            found = self._windows[shape] = tuple(sorted(cells | region))
+            found = self._windows[shape] = tuple(sorted(rule_window(region, motion_rules(self.rule))))
         return found
 
-    def plan(self, states: StateArray, task: StreamTask, check: Check | None = None) -> StreamPlan | None:
+    def plan(
+        self, states: StateArray, task: StreamTask, check: Check | None = None, no_pivot: frozenset[Cell] = frozenset()
+    ) -> StreamPlan | None:
         """:func:`plan_stream`, answered from the cache when the same local situation was solved before."""
         origin = task.origin
         back = (-origin[0], -origin[1], -origin[2])
@@ -605,13 +737,14 @@ class PlanCache:
         shape = (rel.region, rel.sources, rel.entry, rel.exit, rel.finals, rel.count, region)
         window = self._window(shape, region)
         ox, oy, oz = origin
-        key = (shape, bytes(states.get((ox + c[0], oy + c[1], oz + c[2])) for c in window), extra)
+        cells = [(ox + c[0], oy + c[1], oz + c[2]) for c in window]
+        key = (shape, bytes(states.get(c) + 2 * (c in no_pivot) for c in cells), extra)
         if key in self._plans:
             self.hits += 1
             found = self._plans[key]
             return None if found is None else found.shifted(origin)
         self.misses += 1
-        found = plan_stream(states, task, rule=self.rule, check=check)
+        found = plan_stream(states, task, rule=self.rule, check=check, no_pivot=no_pivot)
         self._plans[key] = None if found is None else found.shifted(back)
         return found
 

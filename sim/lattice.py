@@ -139,18 +139,21 @@ class Grid:
         return self.size[0] * self.size[1] * self.size[2]
 
 
-def connected_without(cell: Cell, occupied: Callable[[Cell], bool]) -> bool:
+def connected_without(cell: Cell, occupied: Callable[[Cell], bool], escapes: Callable[[Cell], bool] | None = None) -> bool:
     """Whether the occupied neighbours of ``cell`` stay connected to each other through occupied cells but ``cell``.
 
     This is whether a module may leave ``cell`` without breaking the structure in two. One search
     grows from each neighbour in turn and searches that meet merge; a piece cut off is the first to
-    run out of cells, so the answer usually costs a few cells, not the whole structure.
+    run out of cells, so the answer usually costs a few cells, not the whole structure. With
+    ``escapes``, the occupied cells it accepts are taken as connected to each other by the part of
+    the structure not looked at (for a test confined to a window: the window's border).
     """
     starts = [n for n in neighbours(cell) if occupied(n)]
     if len(starts) <= 1:
         return True
+    outside = len(starts)  # the group of everything beyond the border; it never runs out of cells
     group = {n: k for k, n in enumerate(starts)}
-    root = list(range(len(starts)))
+    root = list(range(len(starts) + 1))
     frontiers = [deque([n]) for n in starts]
 
     def find(k: int) -> int:
@@ -159,25 +162,47 @@ def connected_without(cell: Cell, occupied: Callable[[Cell], bool]) -> bool:
             k = root[k]
         return k
 
-    alive = len(starts)
+    alive = len(starts)  # groups not merged yet, the outside not counted until something joins it
+    joined_outside = False
+
+    def merge(a: int, b: int) -> None:
+        nonlocal alive, joined_outside
+        ra, rb = find(a), find(b)
+        if ra == rb:
+            return
+        if rb == outside:
+            ra, rb = rb, ra
+        if ra == outside and not joined_outside:
+            joined_outside = True  # the first group to reach the border becomes the outside group
+        else:
+            alive -= 1
+        root[rb] = ra
+        if ra != outside:
+            frontiers[ra].extend(frontiers[rb])
+        frontiers[rb].clear()
+
+    if escapes is not None:
+        for k, n in enumerate(starts):
+            if escapes(n):
+                merge(outside, k)
     while alive > 1:
         for k in range(len(starts)):
             if root[k] != k:
                 continue
             if not frontiers[k]:
                 return False
-            for n in neighbours(frontiers[k].popleft()):
+            here = frontiers[k].popleft()
+            for n in neighbours(here):
                 if n == cell or not occupied(n):
                     continue
                 g = group.get(n)
                 if g is None:
                     group[n] = k
                     frontiers[k].append(n)
-                elif (r := find(g)) != k:
-                    root[r] = k
-                    frontiers[k].extend(frontiers[r])
-                    frontiers[r].clear()
-                    alive -= 1
-            if alive == 1:
-                break
+                    if escapes is not None and escapes(n):
+                        merge(outside, k)
+                else:
+                    merge(k, g)
+                if alive <= 1:
+                    return True
     return True

@@ -1,5 +1,18 @@
 """Sub-commands of ``catomnav``; each module has ``register(subparsers)`` and a ``run(args)``."""
 
-from . import astar, compare, evaluate, fault_curves, finetune, launch, motions, policy, render, scenario, train
+from . import (
+    astar,
+    compare,
+    evaluate,
+    fault_curves,
+    finetune,
+    launch,
+    motions,
+    policy,
+    reconfigure,
+    render,
+    scenario,
+    train,
+)
 
-COMMANDS = (motions, astar, scenario, render, train, finetune, evaluate, fault_curves, policy, launch, compare)
+COMMANDS = (motions, astar, scenario, render, train, finetune, evaluate, fault_curves, policy, launch, compare, reconfigure)

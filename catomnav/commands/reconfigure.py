@@ -1,0 +1,125 @@
+"""``catomnav reconfigure``: turn one meta-module shape into another, every Catom running its own firmware."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..console import EXIT_FAILED, EXIT_OK, EXIT_RUNTIME, UsageError, error_line, print_json, table
+from ..console import stderr as err_console
+from ..console import stdout as out_console
+from ..modules.reconfiguration import METHODS
+from ..policies.numpy_policy import PolicyFileError
+from ..reconfigure import FAULT_KINDS, TRANSPORTS, Reconfiguration, ReconfigureConfig, ReconfigureResult
+from ..render import render_before_after
+from ..sim.observation import LayoutMismatchError
+from ..sim.reconfiguration_scenarios import reconfiguration_names
+
+DESCRIPTION = """Plan a reconfiguration with the two-stage max-flow over meta-modules (G3 of the RePoSt/ASAPs code),
+then carry it out: every Catom runs its firmware, units of 10 Catoms stream from MM to MM under the MM traffic light,
+each rotation guarded against the others, and the last MM of each stream builds the new MM. Time is counted in rounds
+(every Catom performs at most one rotation per round; messages of a round are read in the next).
+MM sets: a built-in scenario name (its initial resp. target set) or a JSON file
+{"first_seed": [x,y,z], "grid": [X,Y,Z], "mms": [[X,Y,Z], [X,Y,Z,filled], ...]} (first_seed and grid optional)."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "reconfigure",
+        help="carry out a meta-module reconfiguration with the distributed firmware (max-flow plan, traffic lights)",
+        description=DESCRIPTION,
+    )
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--list", action="store_true", help="print the built-in scenario names, smallest first, and exit")
+    what.add_argument("--scenario", metavar="NAME", help="a built-in scenario (see --list)")
+    what.add_argument("--initial", metavar="A", help="initial MM set: a built-in name or an MM-set file (with --target)")
+    p.add_argument("--target", metavar="B", help="target MM set: a built-in name or an MM-set file (with --initial)")
+    p.add_argument("--method", choices=METHODS, default="astar", help="how a Catom finds its way: rl (policy) or astar")
+    p.add_argument("--transport", choices=TRANSPORTS, default="memory", help="memory (default) or zenoh")
+    p.add_argument(
+        "--sessions", type=int, metavar="N", help="zenoh only: client sessions the Catoms are spread over (default: 2)"
+    )
+    p.add_argument("--faults", type=int, default=0, metavar="K", help="faults on the MMs the units cross (default: 0)")
+    p.add_argument("--kind", choices=FAULT_KINDS, default="connector", help="fault kind (default: connector)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fault draw (default: 0)")
+    p.add_argument("--policy", default="default", help="policy for --method rl: policy.npz, a run directory, or 'default'")
+    p.add_argument("--verify", action="store_true", help="check collisions and connectivity after every round (slower)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--render", metavar="out.png", help="also draw the initial and the final shape side by side")
+    p.set_defaults(run=run)
+
+
+def config_of(args: argparse.Namespace) -> ReconfigureConfig:
+    if args.initial is not None and args.target is None:
+        raise UsageError("--initial needs --target")
+    if args.target is not None and args.initial is None:
+        raise UsageError("--target goes with --initial (a --scenario has its own target)")
+    if args.sessions is not None and args.transport != "zenoh":
+        raise UsageError("--sessions goes with --transport zenoh")
+    try:
+        return ReconfigureConfig(
+            scenario=args.scenario,
+            initial=args.initial,
+            target=args.target,
+            method=args.method,
+            transport=args.transport,
+            sessions=args.sessions or 2,
+            faults=args.faults,
+            kind=args.kind,
+            seed=args.seed,
+            policy=args.policy,
+            verify=args.verify,
+        )
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.list:
+        for name in reconfiguration_names():
+            print(name)
+        return EXIT_OK
+    run_ = Reconfiguration(config_of(args))
+    try:
+        run_.prepare()
+    except (PolicyFileError, LayoutMismatchError) as error:
+        raise UsageError(str(error)) from None
+    with err_console.status("reconfiguring"):
+        result = run_.run()
+    if args.render:
+        assert run_.initial_world is not None and run_.world is not None
+        render_before_after(args.render, run_.initial_world, run_.world, title=f"{result.scenario} ({result.method})")
+    if args.json:
+        print_json(result.to_json())
+    else:
+        print_table(result)
+    if result.stall is not None:
+        error_line("reconfigure", str(result.stall))
+        return EXIT_RUNTIME
+    return EXIT_OK if result.success else EXIT_FAILED
+
+
+def print_table(result: ReconfigureResult) -> None:
+    data = result.to_json()
+    messages = data["messages"]
+    rows = [
+        ("scenario", f"{result.scenario} ({result.catoms} Catoms, {result.units} units)"),
+        ("method / transport", f"{result.method} / {result.transport}"),
+        ("success", result.success),
+        ("target reached", result.target_reached),
+        ("units moved", f"{result.units_moved}/{result.units}"),
+        ("time steps (rounds)", result.time_steps),
+        ("motions", result.motions),
+        ("messages", messages["total"]),
+        ("  module to module", messages["module_to_module"]),
+        ("  world", messages["world"]),
+        *((f"    {kind}", n) for kind, n in messages["by_kind"].items()),
+        ("collisions", result.collisions),
+        ("deadlock", result.deadlock),
+        ("connected", result.connected),
+        ("denied motions", ", ".join(f"{k} {v}" for k, v in sorted(result.denials.items())) or "none"),
+        ("faults", ", ".join(result.faults) or "none"),
+        ("policy legs / A* took over", f"{result.policy_legs} / {result.fallbacks}" if result.method == "rl" else None),
+        ("placement searches / cached", f"{result.plans.get('searched', 0)} / {result.plans.get('cached', 0)}"),
+        ("wall time (s)", f"{result.wall_s:.1f}"),
+    ]
+    out_console.print(table(f"reconfigure {result.scenario}", ["", "value"], rows))

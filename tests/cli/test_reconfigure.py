@@ -1,0 +1,83 @@
+"""``catomnav reconfigure``: the JSON contract, the scenario list, MM-set files, pictures, and exit codes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from catomnav.cli import main
+from catomnav.planner import build_order
+from catomnav.sim.reconfiguration_scenarios import get_reconfiguration, reconfiguration_names
+
+
+def run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_list_prints_the_built_in_scenarios_smallest_first(capsys):
+    code, out, _ = run(capsys, "reconfigure", "--list")
+    names = out.split()
+    assert code == 0 and names == reconfiguration_names()
+    assert names[:2] == ["move-one-step", "tower-to-row"] and {"ltoc", "humanoid", "humanoid3d", "line"} <= set(names)
+
+
+def test_json_has_the_issue_keys_and_says_the_target_was_reached(capsys):
+    code, out, _ = run(capsys, "reconfigure", "--scenario", "move-one-step", "--json")
+    data = json.loads(out)
+    assert code == 0
+    for key in ("success", "target_reached", "collisions", "deadlock", "iterations", "time_steps", "motions", "messages"):
+        assert key in data
+    assert data["success"] and data["target_reached"] and data["collisions"] == 0 and not data["deadlock"]
+    assert data["units_moved"] == 1 and data["iterations"] == 1 and data["time_steps"] > 0
+    assert data["messages"]["total"] == data["messages"]["module_to_module"] + data["messages"]["world"]
+
+
+def test_initial_and_target_may_be_mm_set_files(capsys, tmp_path):
+    scenario = get_reconfiguration("move-one-step")
+    for role, mms in (("a", scenario.initial), ("b", scenario.target)):
+        document = {"first_seed": list(scenario.first_seed), "grid": list(scenario.grid.size), "mms": [list(m) for m in mms]}
+        (tmp_path / f"{role}.json").write_text(json.dumps(document))
+    code, out, _ = run(
+        capsys, "reconfigure", "--initial", str(tmp_path / "a.json"), "--target", str(tmp_path / "b.json"), "--json"
+    )
+    assert code == 0 and json.loads(out)["success"]
+
+
+def test_render_draws_the_shape_before_and_after(capsys, tmp_path):
+    out = tmp_path / "before-after.png"
+    code, _, _ = run(capsys, "reconfigure", "--scenario", "move-one-step", "--render", str(out))
+    assert code == 0 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--scenario", "no-such-scenario"],
+        ["--initial", "move-one-step"],
+        ["--scenario", "move-one-step", "--target", "ltoc"],
+        ["--scenario", "move-one-step", "--sessions", "2"],
+        ["--scenario", "move-one-step", "--faults", "-1"],
+        ["--initial", "/no/such/file.json", "--target", "ltoc"],
+    ],
+)
+def test_bad_input_exits_2_with_one_line(capsys, argv):
+    code, out, err = run(capsys, "reconfigure", *argv)
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+
+
+def test_a_malformed_mm_set_file_exits_2(capsys, tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"mms": [[0, 0]]}')
+    code, _, err = run(capsys, "reconfigure", "--initial", str(bad), "--target", "move-one-step")
+    assert code == 2 and "bad.json" in err
+
+
+def test_a_stalled_run_exits_3_and_says_who_waits(capsys, monkeypatch):
+    monkeypatch.setattr(build_order, "plan_stream", lambda *args, **kwargs: None)
+    code, out, err = run(capsys, "reconfigure", "--scenario", "move-one-step", "--json")
+    data = json.loads(out)
+    assert code == 3 and data["deadlock"] and not data["success"]
+    assert "no placement found" in err

@@ -1,0 +1,155 @@
+"""The reconfiguration firmware: the keeper's light, the units' legs, whole runs in rounds, and stalls reported."""
+
+from __future__ import annotations
+
+import pytest
+
+from catomnav.messaging import Level, LightRelease, LightRequest
+from catomnav.modules.reconfiguration import (
+    CLEAR,
+    FROM_PORE,
+    TO_PORE,
+    LightKeeper,
+    ReconfigurationSetup,
+    box_cells,
+    decode_step,
+    step_code,
+)
+from catomnav.planner import build_order
+from catomnav.planner.maxflow import plan_two_stage
+from catomnav.planner.traffic_light import deadlock_in
+from catomnav.reconfigure import ReconfigureConfig, run_reconfiguration
+from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
+
+
+def _setup(name: str) -> ReconfigurationSetup:
+    scenario = get_reconfiguration(name)
+    return ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scenario.initial_scaffold())
+
+
+def test_step_codes_round_trip():
+    for a, b, flags, slot in [(0, 1, 0, 0), (3, 4, FROM_PORE, 9), (12, 13, TO_PORE | FROM_PORE, 12), (5, 6, 0, 3 + CLEAR)]:
+        assert decode_step(step_code(a, b, slot, flags)) == (a, b, flags, slot)
+
+
+def test_box_cells_are_the_cells_the_tiling_maps_to_the_meta_module():
+    setup = _setup("ltoc1")
+    for coord in [(0, 0, 0), (1, 0, 3), (4, 0, 1)]:
+        cells = box_cells(setup.tiling, coord)
+        assert len(cells) == 48 and {setup.tiling.coord_of(c) for c in cells} == {coord}
+
+
+def test_setup_gives_each_unit_its_source_frame_and_a_keeper_that_stays():
+    setup = _setup("tower-to-row")
+    scaffold = get_reconfiguration("tower-to-row").initial_scaffold()
+    for unit in setup.units:
+        assert sorted(unit.cells) == sorted(scaffold.meta_modules[unit.move.source].frame_cells)
+        assert setup.unit_of[unit.leader] == unit.move.index
+    assert setup.keeper not in setup.unit_of
+    first, last = setup.task(0, 0, 1), setup.task(0, setup.n_hops(0) - 1, setup.n_hops(0))
+    assert first.sources == setup.units[0].cells and first.exit is not None
+    target = setup.tiling.meta_module(setup.units[0].move.target)
+    assert last.finals == target.frame_cells and last.entry is not None
+
+
+def _request(keeper: LightKeeper, unit: int, mm) -> LightRequest:
+    return LightRequest(
+        Level.MM, unit, keeper.setup.tiling.seed(mm), run="r", sender=1000 + unit, receiver=keeper.coordinator.node_id
+    )
+
+
+def _release(keeper: LightKeeper, unit: int, mm) -> LightRelease:
+    return LightRelease(
+        Level.MM, unit, keeper.setup.tiling.seed(mm), run="r", sender=1000 + unit, receiver=keeper.coordinator.node_id
+    )
+
+
+def test_the_keeper_admits_units_into_an_mm_in_plan_order_and_never_two_at_once():
+    setup = _setup("ltoc1")
+    keeper = LightKeeper(setup, setup.keeper)
+    later = next(m for m in setup.plan.moves if any(d.before is not None for d in m.after))
+    dep = next(d for d in later.after if d.before is not None)
+    assert keeper.on_request(_request(keeper, later.index, dep.before)) == []  # the earlier unit has not left it
+    links = keeper.wait_links()
+    assert any(link.unit == later.index and link.blocker == dep.move and not link.light for link in links)
+    earlier = setup.plan.moves[dep.move]
+    keeper.left[dep.move].update(earlier.path)  # (as if) the earlier unit went by everywhere
+    keeper.done.add(dep.move)
+    grants = keeper.on_release(_release(keeper, dep.move, dep.left)) if keeper.coordinator.light.inside(dep.left) else []
+    grants += keeper.on_request(_request(keeper, later.index, dep.before))
+    assert [g.unit for g in grants].count(later.index) <= 1
+    other = next(m.index for m in setup.plan.moves if m.index not in (later.index, dep.move))
+    keeper.done.add(other)
+    assert keeper.coordinator.light.inside(dep.before) in (later.index, None)
+
+
+def test_a_source_empties_only_if_the_rest_stays_connected():
+    setup = _setup("tower-to-row")
+    keeper = LightKeeper(setup, setup.keeper)
+    middle = next(m for m in setup.plan.moves if m.source == (0, 0, 1))
+    keeper.on_request(_request(keeper, middle.index, middle.source))
+    assert keeper.coordinator.light.inside(middle.source) is None  # the top MM would hang in the air
+    assert any(link.unit == middle.index for link in keeper.wait_links()) or keeper.held
+
+
+def test_a_waiting_cycle_is_reported_as_a_deadlock():
+    setup = _setup("tower-to-row")
+    keeper = LightKeeper(setup, setup.keeper)
+    light = keeper.coordinator.light
+    light.request(0, (0, 0, 0))
+    light.request(1, (1, 0, 0))
+    light.request(0, (1, 0, 0))
+    light.request(1, (0, 0, 0))
+    found = deadlock_in(keeper.wait_links())
+    assert found is not None and {link.unit for link in found.chain} == {0, 1}
+    assert "deadlock: unit" in str(found)
+
+
+@pytest.mark.parametrize("name", ["move-one-step", "tower-to-row"])
+def test_small_scenarios_reach_the_target_with_astar_connected_and_without_collisions(name):
+    result = run_reconfiguration(ReconfigureConfig(scenario=name, verify=True))
+    assert result.success and result.target_reached and result.connected
+    assert result.collisions == 0 and result.stall is None and result.units_moved == result.units
+    assert result.time_steps > 0 and result.motions >= 10 * result.units
+    kinds = result.messages["by_kind"]
+    assert kinds["LightRequest"] == kinds["LightGrant"] == kinds["LightRelease"]
+    assert kinds["MotionDone"] == result.motions
+
+
+def test_a_run_is_deterministic():
+    first, second = (run_reconfiguration(ReconfigureConfig(scenario="move-one-step")) for _ in range(2))
+    assert (first.time_steps, first.motions, first.messages) == (second.time_steps, second.motions, second.messages)
+
+
+def test_the_learned_policy_drives_legs_and_a_star_finishes_those_it_fails():
+    result = run_reconfiguration(ReconfigureConfig(scenario="move-one-step", method="rl"))
+    assert result.success and result.policy_legs > 0
+    assert 0 <= result.fallbacks <= result.policy_legs
+    assert result.messages["by_kind"].get("NeighbourQuery", 0) > 0  # the policy sees only its own local view
+
+
+def test_a_run_with_faults_reports_them(capsys):
+    result = run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", faults=2, seed=1))
+    assert len(result.faults) == 2 and result.collisions == 0 and result.connected
+    assert result.success or result.stall is not None
+
+
+def test_a_unit_that_finds_no_placement_stops_the_run_with_a_report_not_a_hang(monkeypatch):
+    monkeypatch.setattr(build_order, "plan_stream", lambda *args, **kwargs: None)
+    result = run_reconfiguration(ReconfigureConfig(scenario="move-one-step", stall_rounds=20))
+    assert not result.success and result.deadlock and result.units_moved == 0
+    assert result.stall is not None and "no placement found" in str(result.stall)
+
+
+def _comparable(result) -> tuple:
+    messages = {k: v for k, v in result.messages.items() if k != "dropped"}  # Zenoh never sees a message to nobody
+    return result.time_steps, result.motions, result.success, messages
+
+
+@pytest.mark.parametrize("method", ["astar", "rl"])
+def test_zenoh_gives_the_same_rounds_motions_and_counts_as_memory(method):
+    memory, zenoh = (
+        run_reconfiguration(ReconfigureConfig(scenario="move-one-step", method=method, transport=transport))
+        for transport in ("memory", "zenoh")
+    )
+    assert memory.success and _comparable(zenoh) == _comparable(memory)

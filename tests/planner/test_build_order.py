@@ -1,0 +1,144 @@
+"""Placement search: build orders, dismantle orders and bridges found under the motion rules, checked by replay."""
+
+from __future__ import annotations
+
+import pytest
+
+from catomnav.modules.reconfiguration import ReconfigurationSetup, box_cells
+from catomnav.planner.build_order import PlanCache, StreamTask, Upstream, plan_stream, reachable, replay_ok
+from catomnav.planner.maxflow import plan_two_stage
+from catomnav.sim.lattice import connected_without
+from catomnav.sim.motion_rules import EMPTY, OCCUPIED, motion_rules
+from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
+from catomnav.sim.scaffold import Scaffold
+from catomnav.sim.world import Module, World
+from catomnav.sim.world_authority import is_connected
+
+
+def _setup(name: str) -> tuple[ReconfigurationSetup, World]:
+    scenario = get_reconfiguration(name)
+    plan = plan_two_stage(scenario.initial, scenario.target)
+    scaffold = scenario.initial_scaffold()
+    return ReconfigurationSetup.of(plan, scaffold), scaffold.world()
+
+
+def _without_unit(setup: ReconfigurationSetup, world: World, unit: int):
+    states = world.states.copy()
+    for cell in setup.units[unit].cells:
+        states.set(cell, EMPTY)
+    return states
+
+
+def test_a_build_takes_the_ten_frame_cells_in_an_order_each_catom_can_reach():
+    scaffold = Scaffold.build([(0, 0, 0)])
+    mm, above = scaffold.meta_modules[(0, 0, 0)], scaffold.tiling.meta_module((0, 0, 1))
+    task = StreamTask(mm.seed, box_cells(scaffold.tiling, (0, 0, 0)) | box_cells(scaffold.tiling, (0, 0, 1)),
+                      entry=mm.entry_cell(), finals=above.frame_cells)  # fmt: skip
+    world = scaffold.world()
+    found = plan_stream(world.states, task)
+    assert found is not None and sorted(found.finals) == sorted(above.frame_cells)
+    assert replay_ok(world.states, task, found)
+    for k in range(1, 11):  # each prefix of the build stands connected to the MM below
+        built = World(world.grid, world.modules)
+        for i, cell in enumerate(found.finals[:k]):
+            built.add(Module(1000 + i, cell))
+        assert is_connected(built)
+
+
+def test_the_search_leaves_the_caller_states_as_they_were():
+    setup, world = _setup("ltoc1")
+    states = _without_unit(setup, world, 0)
+    before = states.flat.copy()
+    assert plan_stream(states, setup.task(0, 0, 1)) is not None
+    assert (states.flat == before).all()
+
+
+def test_a_left_hop_a_lone_catom_cannot_make_gets_bridges_and_every_catom_then_gets_through():
+    setup, world = _setup("ltoc1")
+    unit = next(u for u in setup.units if len(u.move.path) > 4)
+    hop = next(
+        h
+        for h in range(1, len(unit.move.path) - 2)
+        if plan_stream(_without_unit(setup, world, unit.move.index), setup.task(unit.move.index, h, h + 1), max_bridges=0)
+        is None
+    )
+    task = setup.task(unit.move.index, hop, hop + 1)
+    states = _without_unit(setup, world, unit.move.index)
+    found = plan_stream(states, task)
+    assert found is not None and 1 <= len(found.bridges) <= 3
+    assert sorted(found.unwind) == sorted(found.bridges)
+    assert replay_ok(states, task, found)
+
+
+def test_a_dismantle_order_keeps_the_structure_in_one_piece_at_every_departure():
+    setup, world = _setup("tower-to-row")
+    unit = setup.units[0]
+    task = setup.task(0, 0, 1)
+    found = plan_stream(_without_unit(setup, world, 0), task)
+    assert found is not None and sorted(found.sources) == sorted(unit.cells)
+    left = World(world.grid, world.modules)
+    for cell in found.sources:
+        assert connected_without(cell, left.is_occupied)
+        left.remove(left.module_at(cell))  # type: ignore[arg-type]
+
+
+def test_a_cached_plan_is_reused_for_the_same_situation_one_meta_module_over():
+    pair = Scaffold.build([(0, 0, 0), (2, 0, 0)], first_seed=(6, 6, 4), grid=(30, 14, 14))
+    cache = PlanCache()
+    found = []
+    for coord in ((0, 0, 0), (2, 0, 0)):
+        mm = pair.meta_modules[coord]
+        above = pair.tiling.meta_module((coord[0], 0, 1))
+        region = box_cells(pair.tiling, coord) | box_cells(pair.tiling, above.coord)
+        found.append(
+            cache.plan(pair.world().states, StreamTask(mm.seed, region, entry=mm.entry_cell(), finals=above.frame_cells))
+        )
+    assert cache.misses == 1 and cache.hits == 1
+    shift = (8, 0, 0)
+    assert found[1] == found[0].shifted(shift)  # type: ignore[union-attr]
+
+
+def test_an_impossible_task_gives_none_within_its_budget():
+    scaffold = Scaffold.build([(0, 0, 0)])
+    mm = scaffold.meta_modules[(0, 0, 0)]
+    far = scaffold.tiling.meta_module((3, 0, 0))
+    task = StreamTask(mm.seed, box_cells(scaffold.tiling, (0, 0, 0)), entry=mm.entry_cell(), finals=far.frame_cells)
+    assert plan_stream(scaffold.world().states, task, budget=200) is None
+
+
+def test_no_pivot_catoms_are_obstacles_but_never_pivots():
+    scaffold = Scaffold.build([(0, 0, 0)])
+    world = scaffold.world()
+    mm = scaffold.meta_modules[(0, 0, 0)]
+    region = box_cells(scaffold.tiling, (0, 0, 0))
+    rules = motion_rules()
+    free = reachable(world.states, rules, mm.entry_cell(), region)
+    assert len(free) > 1
+    frame = frozenset(mm.frame_cells)
+    assert reachable(world.states, rules, mm.entry_cell(), region, no_pivot=frame) == {mm.entry_cell(): 0}
+
+
+def test_an_upstream_check_refuses_a_cell_that_closes_the_way_of_the_hop_before():
+    setup, world = _setup("ltoc1")
+    unit = next(u for u in setup.units if len(u.move.path) > 4)
+    index = unit.move.index
+    before, after = setup.task(index, 1, 2), setup.task(index, 2, 3)
+    states = _without_unit(setup, world, index)
+    upstream = Upstream(before, (), True, after)
+    found = plan_stream(states, after, check=upstream)
+    assert found is not None
+    for bridge in found.bridges:  # with each bridge standing, the hop before still gets through
+        states.set(bridge, OCCUPIED)
+        assert before.exit in reachable(states, motion_rules(), before.entry, before.region)  # type: ignore[arg-type]
+    assert all(b in after.region for b in found.bridges)
+
+
+@pytest.mark.parametrize("escape", [False, True])
+def test_connected_without_tells_a_cut_from_a_ring(escape):
+    ring = [(0, 0, 0), (1, 0, 0), (2, 0, 0), (2, 1, 0), (2, 2, 0), (1, 2, 0), (0, 2, 0), (0, 1, 0)]
+    chain = [(0, 0, 0), (1, 0, 0), (2, 0, 0)]
+    assert connected_without((1, 0, 0), set(ring).__contains__)
+    assert not connected_without((1, 0, 0), set(chain).__contains__)
+    if escape:  # both ends touch the unseen rest of the structure: leaving the middle cuts nothing
+        ends = {(0, 0, 0), (2, 0, 0)}
+        assert connected_without((1, 0, 0), set(chain).__contains__, ends.__contains__)
