@@ -1,0 +1,46 @@
+"""Meta-module reconfiguration: rounds per second and wall time, in memory and over Zenoh, same counts on both."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from common import report
+
+from catomnav.reconfigure import ReconfigureConfig, ReconfigureResult, run_reconfiguration
+
+SCENARIOS = ("move-one-step", "tower-to-row", "ltoc1")
+
+
+def summary(result: ReconfigureResult) -> dict[str, Any]:
+    return {
+        "success": result.success,
+        "units": result.units,
+        "catoms": result.catoms,
+        "time_steps": result.time_steps,
+        "motions": result.motions,
+        "messages": result.messages["total"],
+        "module_to_module": result.messages["module_to_module"],
+        "wall_s": result.wall_s,
+        "rounds_per_s": result.time_steps / result.wall_s,
+    }
+
+
+def main() -> None:
+    data: dict[str, Any] = {}
+    rows = []
+    for name in SCENARIOS:
+        runs = {t: run_reconfiguration(ReconfigureConfig(scenario=name, transport=t)) for t in ("memory", "zenoh")}
+        memory, zenoh = (summary(runs[t]) for t in ("memory", "zenoh"))
+        same = all(memory[k] == zenoh[k] for k in ("time_steps", "motions", "messages", "module_to_module"))
+        data[name] = {"memory": memory, "zenoh": zenoh, "same_counts": same}
+        rows += [
+            (f"{name} ({memory['catoms']} Catoms): rounds, motions", f"{memory['time_steps']}, {memory['motions']}", ""),
+            (f"{name}: memory wall (s), rounds/s", f"{memory['wall_s']:.2f}, {memory['rounds_per_s']:,.0f}", ""),
+            (f"{name}: zenoh wall (s), rounds/s", f"{zenoh['wall_s']:.2f}, {zenoh['rounds_per_s']:,.0f}", ""),
+            (f"{name}: same counts on both transports", str(same), "True"),
+        ]
+    report("reconfigure", rows, data)
+
+
+if __name__ == "__main__":
+    main()
