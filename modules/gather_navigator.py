@@ -312,7 +312,6 @@ class GatherPilot(_Pilot):
         self.settings = settings
         self.graph = GatheredGraph(catom.grid, catom.node_id, complete=settings.gather_radius is None)
         self.route: list[Motion] = []
-        self.gathers = 0
         self._gathering = False
         self._deadline = 0.0
 
@@ -334,7 +333,6 @@ class GatherPilot(_Pilot):
         asked = [neighbour(catom.cell, d) for d in catom.neighbours]
         self._gathering = True
         self._deadline = catom.clock() + self.settings.gather_timeout
-        self.gathers += 1
         catom.relay.gather(WHOLE_STRUCTURE if radius is None else radius, lambda got: self._gathered(got, replace, asked))
 
     def _gathered(self, records: list[Record], replace: bool, asked: list[Cell]) -> None:

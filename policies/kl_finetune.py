@@ -123,7 +123,6 @@ class KLMaskablePPO(MaskablePPO):
         )
         record("train/n_updates", self._n_updates, exclude="tensorboard")
         record("train/clip_range", clip)
-        self.last_kl_to_reference = float(np.mean(logs["kl_ref"]))
 
 
 def load_actor(model: MaskablePPO, policy: NumpyPolicy) -> None:

@@ -69,10 +69,6 @@ class LocalView:
     def is_occupied(self, cell: Cell) -> bool:
         return self.known.get(cell, False)
 
-    def silent_neighbours(self) -> list[int]:
-        """Directions of touching modules that gave no answer (dead, or not asked)."""
-        return [d for d in range(N_DIRECTIONS) if self.contacts >> d & 1 and d not in self.reports]
-
     def neighbourhood(self, rules: MotionRules) -> bytes:
         """The cell states ``rules`` reads around this Catom, unknown cells counted as empty."""
         x, y, z = self.cell

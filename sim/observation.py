@@ -77,11 +77,6 @@ def slot_of(cell: Cell, target: Cell) -> int | None:
     return _SLOT_OF_OFFSET[cell[2] & 1].get((target[0] - cell[0], target[1] - cell[1], target[2] - cell[2]))
 
 
-def slot_target(cell: Cell, slot: int) -> Cell:
-    dx, dy, dz = SLOT_OFFSETS[cell[2] & 1][slot]
-    return (cell[0] + dx, cell[1] + dy, cell[2] + dz)
-
-
 class LayoutMismatchError(ValueError):
     """A policy trained on one observation layout loaded for another."""
 

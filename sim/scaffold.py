@@ -174,15 +174,6 @@ class Scaffold:
     def mm_of_cell(self, cell: Cell) -> MMCoord:
         return self.tiling.coord_of(cell)
 
-    def empty_neighbours(self, coord: MMCoord) -> list[tuple[str, MMCoord]]:
-        """Directions from ``coord`` to MM positions not in the scaffold (where a new MM could start)."""
-        out = []
-        for name in MM_DIRECTIONS:
-            other = self.tiling.neighbour(coord, name)
-            if other not in self.meta_modules:
-                out.append((name, other))
-        return out
-
 
 def block(nx: int, ny: int, nz: int, margin: int = 4) -> Scaffold:
     """An ``nx x ny x nz`` block of porous MMs, fitted into a grid with ``margin`` free cells around."""

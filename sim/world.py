@@ -231,6 +231,7 @@ class World:
         return sorted({m.target for m in self.motions(module_id, rule)})
 
     def all_motions(self, rule: str = DEFAULT_RULE) -> dict[int, list[Motion]]:
+        """Every module's one-step motions, the others static (what VisibleSim lists module by module)."""
         return {i: self.motions(i, rule) for i in self._modules}
 
     def find_motion(self, module_id: int, target: Cell, rule: str = DEFAULT_RULE) -> Motion:

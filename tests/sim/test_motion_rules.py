@@ -110,6 +110,14 @@ def test_applying_a_motion_moves_exactly_one_module():
     assert world.module_at(motion.source) is None and world.module_at(motion.target) == 1
 
 
+@settings(max_examples=40, deadline=None)
+@given(blobs())
+def test_all_motions_lists_every_module_with_its_own_motions(world):
+    every = world.all_motions("canmoveto")
+    assert sorted(every) == sorted(m.id for m in world)
+    assert all(every[i] == world.motions(i, "canmoveto") and all(m.module == i for m in every[i]) for i in every)
+
+
 def test_unknown_rule_name_is_a_clear_error():
     with pytest.raises(UnknownRuleError, match="known rules: listing"):
         motion_rules("visiblesim")
