@@ -67,6 +67,8 @@ STRIDE = 64  # step code of an order: see ``step_code``
 CLEAR = 32
 MAX_PATH = 128  # longest MM path a step code can describe
 FROM_PORE, TO_PORE = 1, 2  # a segment starts from / ends on the filling cells of its first / last MM
+ROOM = 4  # flags // ROOM: 1 + which of the segment's ``rooms`` it may also use (0: none)
+FLAGS = 64  # flags of a segment are below this
 CLEAR_DISTANCE = 1.9  # block sizes from the entry: two motions away, the next Catom may come
 BOX = (range(-1, 3), range(-1, 2), range(0, 4))  # the 48-cell box an MM owns, as offsets from its seed
 RL_SLACK = 2  # a policy leg may take this many times the A* length (plus RL_EXTRA) before A* takes over
@@ -89,15 +91,16 @@ def direction_name(a: MMCoord, b: MMCoord) -> str:
 
 
 def step_code(a: int, b: int, slot: int, flags: int = 0) -> int:
-    """Slot ``slot`` of the segment from ``path[a]`` to ``path[b]`` (``flags``: ``FROM_PORE | TO_PORE``): the slot-th
-    Catom to start it, ``count + i`` for the i-th bridge to leave, plus ``CLEAR`` for "clear of the entry"."""
-    return ((a * MAX_PATH + b) * 4 + flags) * STRIDE + slot
+    """Slot ``slot`` of the segment from ``path[a]`` to ``path[b]`` (``flags``: ``FROM_PORE | TO_PORE``, plus the room
+    times ``ROOM``): the slot-th Catom to start it, ``count + i`` for the i-th bridge to leave, plus ``CLEAR`` for
+    "clear of the entry"."""
+    return ((a * MAX_PATH + b) * FLAGS + flags) * STRIDE + slot
 
 
 def decode_step(step: int) -> tuple[int, int, int, int]:
     """``(a, b, flags, slot)`` of a step code."""
     segment, slot = divmod(step, STRIDE)
-    segment, flags = divmod(segment, 4)
+    segment, flags = divmod(segment, FLAGS)
     return segment // MAX_PATH, segment % MAX_PATH, flags, slot
 
 
@@ -167,7 +170,8 @@ class ReconfigurationSetup:
 
         From the source cells (``a == 0``), the filling cells of ``path[a]`` (``FROM_PORE``: the unit
         gathered there) or the entry of ``path[a]``; to the entry of ``path[b]``, its filling cells
-        (``TO_PORE``), or the target's frame (filling) cells when ``path[b]`` is the target.
+        (``TO_PORE``), or the target's frame (filling) cells when ``path[b]`` is the target. With a
+        room (``flags // ROOM``), the box of that one of :meth:`rooms` is part of the region too.
         """
         key = (index, a, b, flags)
         found = self._tasks.get(key)
@@ -182,9 +186,10 @@ class ReconfigurationSetup:
         elif flags & TO_PORE:
             finals = tiling.meta_module(path[b], filled=True).filling_cells
         sources = unit.cells if a == 0 else tiling.meta_module(path[a], filled=True).filling_cells if flags & FROM_PORE else ()
+        room = self.rooms(index, a, b)[flags // ROOM - 1 :][:1] if flags // ROOM else ()
         found = self._tasks[key] = StreamTask(
             tiling.seed(path[a]),
-            frozenset().union(*(box_cells(tiling, m) for m in path[a : b + 1])),
+            frozenset().union(*(box_cells(tiling, m) for m in (*path[a : b + 1], *room))),
             sources=sources,
             entry=None if sources else self.entry(path, a),
             exit=None if finals else self.entry(path, b),
@@ -192,6 +197,19 @@ class ReconfigurationSetup:
             count=len(unit.members),
         )
         return found
+
+    def rooms(self, index: int, a: int, b: int) -> tuple[MMCoord, ...]:
+        """Free space next to the segment of unit ``index`` from ``path[a]`` to ``path[b]``, that it may borrow.
+
+        At the border of the structure the boxes of the MMs a unit crosses can be too tight for a
+        hop (the Catoms' way goes round the outside). These are the MMs next to the segment that
+        no shape holds and no unit crosses: only a unit borrowing them goes there, under their light.
+        """
+        plan = self.plan
+        taken = set(plan.initial) | set(plan.target) | {m for move in plan.moves for m in move.path}
+        path = self.units[index].move.path
+        near = {n for m in path[a : b + 1] for n in mm_neighbours(m)}
+        return tuple(sorted(near - taken))[: FLAGS // ROOM - 1]
 
     def n_hops(self, index: int) -> int:
         return len(self.units[index].move.path) - 1
@@ -356,7 +374,7 @@ class _Hop:
     a: int
     b: int
     task: StreamTask
-    flags: int = 0  # FROM_PORE, TO_PORE
+    flags: int = 0  # FROM_PORE, TO_PORE, room
     plan: StreamPlan | None = None
     queue: list[int] = field(default_factory=list)  # Catoms at the entry, in order of arrival
     started: int = 0  # Catoms given their order of this segment
@@ -388,6 +406,11 @@ class _Hop:
 
     def step(self, slot: int) -> int:
         return step_code(self.a, self.b, slot, self.flags)
+
+    def lights(self, path: tuple[MMCoord, ...], rooms: tuple[MMCoord, ...]) -> tuple[MMCoord, ...]:
+        """The MMs this segment needs the light of: those it crosses, and the room it borrows."""
+        room = self.flags // ROOM
+        return path[self.a : self.b + 1] + (rooms[room - 1 : room] if room else ())
 
 
 class UnitLeader:
@@ -448,7 +471,7 @@ class UnitLeader:
 
     def _ready(self, i: int) -> bool:
         hop = self.hops[i]
-        lights = all(m in self.granted for m in self.path[hop.a : hop.b + 1])
+        lights = all(m in self.granted for m in self._lights(i))
         if hop.flags & FROM_PORE:
             return lights and self.hops[i - 1].finished
         return lights and (hop.a == 0 or bool(hop.queue))
@@ -483,6 +506,31 @@ class UnitLeader:
             hop.failed = sensing.version
         return found
 
+    def _lights(self, i: int) -> tuple[MMCoord, ...]:
+        hop = self.hops[i]
+        return hop.lights(self.path, self.setup.rooms(self.index, hop.a, hop.b))
+
+    def _widen(self, i: int) -> list[Action] | None:
+        """Segment ``i`` found no plan in its boxes: borrow the next room beside it (giving back the last), or None."""
+        hop = self.hops[i]
+        rooms = self.setup.rooms(self.index, hop.a, hop.b)
+        room = hop.flags // ROOM
+        if room >= len(rooms) or hop.started:
+            return None
+        actions = self._give_back(i)
+        hop.flags = hop.flags % ROOM + (room + 1) * ROOM
+        hop.task = self.setup.task(self.index, hop.a, hop.b, hop.flags)
+        hop.failed, hop.backoff = -1, 1
+        return actions + self._request((rooms[room],))
+
+    def _give_back(self, i: int) -> list[Action]:
+        """Segment ``i`` is done with its room: release its light, unless another segment still borrows it."""
+        room = self._lights(i)[self.hops[i].b - self.hops[i].a + 1 :]
+        if not room or any(room[0] in self._lights(k) for k, hop in enumerate(self.hops) if k != i and not hop.finished):
+            return []
+        self.granted.discard(room[0])
+        return [LightCall(room[0], release=True)]
+
     def _park(self, i: int) -> bool:
         """Segment ``i`` found no streaming plan: let it end on the next MM's filling cells, and the next start there."""
         hop = self.hops[i]
@@ -505,6 +553,10 @@ class UnitLeader:
             if hop.plan is None and self._ready(i):
                 hop.plan = self._plan(i)
                 if hop.plan is None and self._park(i):
+                    continue
+                widened = self._widen(i) if hop.plan is None else None
+                if widened is not None:
+                    actions += widened
                     continue
                 if hop.plan is not None and i + 1 < len(self.hops):
                     after = self.hops[i + 1]
@@ -581,6 +633,7 @@ class UnitLeader:
         if hop.finished:
             last = i == len(self.hops) - 1
             actions += [LightCall(m, release=True) for m in self.path[hop.a : hop.b + last]]
+            actions += self._give_back(i)
             self.finished = last
         return actions
 
@@ -828,20 +881,31 @@ class ReconfigurationCatom(Catom):
         """The policy picks among the motions its view offers, masked to those after which the goal stays reachable.
 
         A rotation is not always reversible: unmasked, a policy that has only seen a small scaffold
-        can take a Catom into a pocket with no way on, where not even A* could help any more.
+        can take a Catom into a pocket with no way on, where not even A* could help any more. The
+        entry it left is read as taken (the next Catom of the unit arrives there), as A* reads it.
         """
         leg, navigator = self.leg, self.navigator
         if leg is not None and navigator is not None and self.cell is not None:
             states = self.sensing.world.states
             states.set(self.cell, EMPTY)
+            filled = leg.refill if leg.refill is not None and states.get(leg.refill) == EMPTY else None
+            if filled is not None:
+                states.set(filled, OCCUPIED)
+            no_pivot = frozenset() if leg.refill is None else frozenset({leg.refill})
             try:
                 navigator.allowed = {
                     m.target
                     for m in view.believed_motions(self.rules)
                     if m.target in leg.region
-                    and (m.target == leg.goal or leg.goal in cached_reach(states, self.rules, m.target, leg.region))
+                    and m.target != filled
+                    and (
+                        m.target == leg.goal
+                        or leg.goal in cached_reach(states, self.rules, m.target, leg.region, no_pivot=no_pivot)
+                    )
                 }
             finally:
+                if filled is not None:
+                    states.set(filled, EMPTY)
                 states.set(self.cell, OCCUPIED)
         super()._decide(view)
 
@@ -864,7 +928,7 @@ class ReconfigurationCatom(Catom):
         states = self.sensing.world.states
         motions = feasible_motions(states, self.rules, self.node_id, self.cell, NO_FAULTS)
         path = leg.path
-        if path is None or path[0] != self.cell or not any(m.target == path[1] for m in motions):
+        if path is None or not self._holds(path, motions):
             if leg.tried == self.sensing.version:
                 return None
             blocked = frozenset(leg.blocked)
@@ -879,6 +943,25 @@ class ReconfigurationCatom(Catom):
         if found is None:
             leg.path = None
         return found
+
+    def _holds(self, path: list[Cell], motions: list[Motion]) -> bool:
+        """Whether ``path``, found on an earlier occupancy, still leads on: its next motion, and the one after.
+
+        Catoms that arrived meanwhile can close the way a step further on; taking the next step
+        regardless can leave this Catom where it has no motion at all, waiting for others to move
+        (and they may be waiting for it).
+        """
+        if path[0] != self.cell or not any(m.target == path[1] for m in motions):
+            return False
+        if len(path) < 3:
+            return True
+        states = self.sensing.world.states
+        states.set(path[0], EMPTY)
+        try:
+            onward = feasible_motions(states, self.rules, self.node_id, path[1], NO_FAULTS)
+        finally:
+            states.set(path[0], OCCUPIED)
+        return any(m.target == path[2] for m in onward)
 
     def _request(self, target: Cell, pivot: Cell) -> None:
         self._seq += 1

@@ -690,16 +690,20 @@ def plan_stream(
     ``check`` is asked about the intermediate occupancies (what must stay possible meanwhile, e.g.
     the previous hop's last Catoms getting through, see :class:`Upstream`). Catoms in ``no_pivot``
     may leave meanwhile: the plan never pivots on them (see :func:`reachable`). None when no plan
-    with up to ``max_bridges`` bridges is found within ``budget`` reachability searches (checks included).
+    with up to ``max_bridges`` bridges is found within ``budget`` reachability searches (checks
+    included). A number given as ``budget`` is for each number of bridges: proving that fewer bridges
+    do not do costs most where more do, and must not leave the search for more without budget.
     """
     rules = motion_rules(rule)
-    spend = budget if isinstance(budget, Budget) else Budget(budget)
     for n_bridges in range(max_bridges + 1):
+        spend = budget if isinstance(budget, Budget) else Budget(budget)
         search = _Search(states.copy(), rules, task, n_bridges, check, spend, no_pivot)
         try:
             found = search.run()
         except _GiveUp:
-            return None
+            if spend is budget:
+                return None
+            continue
         if found is not None:
             return found
     return None

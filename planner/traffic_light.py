@@ -9,7 +9,8 @@
   (level MM, target = seed cell of the requested MM) in, ``LightGrant`` out.
 * :class:`CellGuard` -- the Catom-level guard of §4.5 without hand-written exceptions: a motion
   reserves its origin, target and pivot, plus the cells its rotation needs empty; a motion is only
-  admitted if it touches no reservation of another moving Catom and its pivot is not moving.
+  admitted if it touches no reservation of another moving Catom, its pivot is not moving, and it
+  does not end next to where another one ends.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from collections.abc import Hashable, Iterable, Mapping
 from dataclasses import dataclass
 
 from ..messaging.messages import Level, LightGrant, LightRequest
-from ..sim.lattice import Cell, neighbour
+from ..sim.lattice import Cell, are_adjacent, neighbour
 from ..sim.motion_rules import motion_links
 from ..sim.scaffold import MMCoord, Tiling
 from ..sim.world import Motion
@@ -224,8 +225,10 @@ class CellGuard:
 
     Admitting ``c`` requires, against every other active claim ``o``: ``c``'s origin and target are
     not ``o``'s origin, target, pivot or clearance; ``c``'s pivot is not moving (not ``o``'s origin or
-    target); ``c``'s clearance holds none of ``o``'s cells. So two movers never share a cell, a
-    moving Catom is never a pivot, and no rotation sweeps through another mover.
+    target); ``c``'s clearance holds none of ``o``'s cells; ``c``'s target is not next to ``o``'s. So two
+    movers never share a cell, a moving Catom is never a pivot, and no rotation sweeps through another
+    mover. The last rule is for what each mover checked alone: two Catoms that arrive side by side
+    in the same round can close every motion of each other, where either alone would have had a way on.
     """
 
     def __init__(self) -> None:
@@ -246,7 +249,12 @@ class CellGuard:
             if other.catom == claim.catom:
                 continue
             held = set(other.occupied)
-            if mine & (held | {other.pivot} | set(other.clearance)) or claim.pivot in held or held & set(claim.clearance):
+            if (
+                mine & (held | {other.pivot} | set(other.clearance))
+                or claim.pivot in held
+                or held & set(claim.clearance)
+                or are_adjacent(claim.target, other.target)
+            ):
                 return other.catom
         return None
 

@@ -136,7 +136,7 @@ def test_a_run_with_faults_reports_them(capsys):
 
 def test_a_unit_that_finds_no_placement_stops_the_run_with_a_report_not_a_hang(monkeypatch):
     monkeypatch.setattr(build_order, "plan_stream", lambda *args, **kwargs: None)
-    result = run_reconfiguration(ReconfigureConfig(scenario="move-one-step", stall_rounds=20))
+    result = run_reconfiguration(ReconfigureConfig(scenario="move-one-step", stall_rounds=100))  # rooms tried too
     assert not result.success and result.deadlock and result.units_moved == 0
     assert result.stall is not None and "no placement found" in str(result.stall)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from catomnav.modules.reconfiguration import ReconfigurationSetup, box_cells
+from catomnav.modules.reconfiguration import FROM_PORE, ROOM, TO_PORE, ReconfigurationSetup, box_cells
 from catomnav.planner.build_order import PlanCache, StreamTask, Upstream, plan_stream, reachable, replay_ok
 from catomnav.planner.maxflow import plan_two_stage
 from catomnav.sim.lattice import connected_without
@@ -142,3 +142,20 @@ def test_connected_without_tells_a_cut_from_a_ring(escape):
     if escape:  # both ends touch the unseen rest of the structure: leaving the middle cuts nothing
         ends = {(0, 0, 0), (2, 0, 0)}
         assert connected_without((1, 0, 0), set(chain).__contains__, ends.__contains__)
+
+
+def test_a_hop_along_the_border_of_the_structure_borrows_the_free_box_beside_it():
+    # ltoc: the top row of the L, pore to pore; the Catoms' way goes round the outside of the row
+    setup, world = _setup("ltoc")
+    unit = 3
+    assert setup.units[unit].move.path[2:4] == ((3, 0, 0), (2, 0, 0))
+    states = _without_unit(setup, world, unit)
+    rooms = setup.rooms(unit, 2, 3)
+    taken = set(setup.plan.initial) | set(setup.plan.target) | {m for move in setup.plan.moves for m in move.path}
+    assert rooms and not taken & set(rooms)
+    tight = setup.task(unit, 2, 3, FROM_PORE | TO_PORE)
+    roomy = setup.task(unit, 2, 3, FROM_PORE | TO_PORE | ROOM)
+    assert roomy.region == tight.region | box_cells(setup.tiling, rooms[0])
+    found = plan_stream(states, roomy)
+    assert found is not None and replay_ok(states, roomy, found)
+    assert not replay_ok(states, tight, found)

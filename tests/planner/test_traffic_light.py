@@ -16,6 +16,7 @@ from catomnav.planner.traffic_light import (
     WaitLink,
     motion_clearance,
 )
+from catomnav.sim.lattice import are_adjacent
 from catomnav.sim.scaffold import Tiling
 from catomnav.sim.scenarios import get_scenario
 
@@ -164,6 +165,16 @@ def test_cell_guard_respects_the_clearance_of_a_rotation():
     assert not guard.claim(3, (1, 1, 0), (1, 2, 0), (2, 1, 0), clearance=[(5, 5, 0)])  # would sweep a mover's target
 
 
+def test_cell_guard_keeps_two_movers_from_ending_side_by_side():
+    # each checked its way on alone; arriving next to each other they can close each other's every motion
+    guard = CellGuard()
+    assert guard.claim(1, target=(5, 5, 0), pivot=(4, 5, 0), origin=(5, 4, 0))
+    assert not guard.claim(2, target=(6, 5, 0), pivot=(7, 5, 0), origin=(7, 6, 0))
+    assert guard.claim(3, target=(8, 5, 0), pivot=(9, 5, 0), origin=(9, 6, 0))  # two cells away
+    assert guard.release(1) == [2]
+    assert guard.claim(2, target=(6, 5, 0), pivot=(7, 5, 0), origin=(7, 6, 0))  # the next round
+
+
 def test_claim_motion_uses_the_rotation_clearance_of_the_world():
     scenario = get_scenario("paper-3mm")
     world = scenario.world()
@@ -197,3 +208,4 @@ def test_no_two_movers_share_a_cell_and_no_mover_is_a_pivot(script):
                 if a.catom != b.catom:
                     assert not {a.origin, a.target} & {b.origin, b.target, b.pivot}
                     assert a.pivot not in (b.origin, b.target)
+                    assert not are_adjacent(a.target, b.target)
