@@ -338,7 +338,9 @@ class Reconfiguration:
             for c in self.catoms
             if c.leg is not None
         ]
-        return Stall(at, deadlock, tuple(waiting + stuck))
+        blocked_by_light = [w for w in waiting if "waits for the light" in w]
+        under_way = [w for w in waiting if "waits for the light" not in w]
+        return Stall(at, deadlock, tuple(under_way + stuck + blocked_by_light))  # the cause first, those it holds up after
 
 
 def run_reconfiguration(config: ReconfigureConfig) -> ReconfigureResult:
