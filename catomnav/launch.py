@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .messaging import CounterSnapshot, MemoryTransport, MessageCounter, Transport
+from .messaging import CounterSnapshot, MemoryTransport, MessageCounter, Transport, result_messages
 from .modules.firmware import REPLY_TIMEOUT_S, PilotFactory
 from .modules.gather_navigator import OracleWorld, PilotSettings, pilot_factory
 from .modules.runtime import Host, VirtualClock, format_ids, settle
@@ -197,13 +197,7 @@ class LaunchResult:
             "success": self.success,
             "motions": self.motions,
             "path": [list(c) for c in self.path],
-            "messages": {
-                "total": m["total"],
-                "module_to_module": m["module_to_module"],
-                "world": m["world"],
-                "bytes": m["bytes"],
-                "by_kind": m["by_kind"],
-            },
+            "messages": result_messages(m),
             "processes": self.processes,
             "pids": self.pids,
             "wall_s": round(self.wall_s, 4),

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from .launch import run_id
-from .messaging import WORLD_ID, CounterSnapshot
+from .messaging import WORLD_ID, CounterSnapshot, result_messages
 from .messaging.rounds import MemoryRounds, RoundDelivery, ZenohRounds
 from .modules.reconfiguration import METHODS, ReconfigurationCatom, ReconfigurationSetup
 from .modules.runtime import VirtualClock
@@ -142,13 +142,7 @@ class ReconfigureResult:
             "iterations": self.iterations,
             "time_steps": self.time_steps,
             "motions": self.motions,
-            "messages": {
-                "total": m["total"],
-                "module_to_module": m["module_to_module"],
-                "world": m["world"],
-                "bytes": m["bytes"],
-                "by_kind": m["by_kind"],
-            },
+            "messages": result_messages(m),
             "units_moved": self.units_moved,
             "units": self.units,
             "catoms": self.catoms,

@@ -5,7 +5,7 @@ that in-memory users (training) do not load Zenoh; import it from ``catomnav.mes
 """
 
 from .codec import MAX_MESSAGE_BYTES, decode, encode, safe_decode
-from .counters import CounterSnapshot, MessageCounter
+from .counters import CounterSnapshot, MessageCounter, result_messages
 from .memory import MemoryEndpoint, MemoryTransport
 from .messages import (
     KINDS,
@@ -85,5 +85,6 @@ __all__ = [
     "decode",
     "encode",
     "register",
+    "result_messages",
     "safe_decode",
 ]

@@ -121,3 +121,9 @@ class MessageCounter:
 def _sort_key(key: str) -> tuple[int, int | str]:
     """Numeric ids in numeric order, names alphabetically."""
     return (0, int(key)) if key.isdigit() else (1, key)
+
+
+def result_messages(snapshot: CounterSnapshot) -> dict[str, Any]:
+    """The ``"messages"`` part of a run's JSON: the totals, the bytes and the counts by kind."""
+    keys = ("total", "module_to_module", "world", "bytes", "by_kind")
+    return {key: snapshot[key] for key in keys}  # type: ignore[literal-required]
