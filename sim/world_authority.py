@@ -28,6 +28,7 @@ from typing import Protocol
 from ..messaging import (
     WORLD_ID,
     DenyReason,
+    Endpoint,
     Envelope,
     Hello,
     Message,
@@ -112,27 +113,17 @@ class WorldAuthority:
 
     def start(self) -> None:
         """Tell every live module its contacts and start-up facts; the mover last, with its goal."""
-        grid = self.world.grid.size
         for module in sorted(self.live, key=lambda m: (m == self.mover, m)):
             self._send(self._contacts(module))
             mobile = module == self.mover
-            self._send(
-                RunControl(
-                    RunCommand.START,
-                    self.goal if mobile else None,
-                    self.max_steps if mobile else 0,
-                    grid,
-                    broken_mask(self.world.cell_of(module), self.world.resolved_faults),
-                    **self.endpoint.envelope(module),
-                )
-            )
+            goal, max_steps = (self.goal, self.max_steps) if mobile else (None, 0)
+            self._send(start_message(self.world, module, self.endpoint.envelope(module), goal, max_steps))
         self.running = True
 
     def shutdown(self) -> None:
         """Tell every module still running to shut down (its process exits once all its Catoms did)."""
         self.running = False
-        for module in sorted(self.live):
-            self._send(RunControl(RunCommand.SHUTDOWN, **self.endpoint.envelope(module)))
+        shut_down(self.endpoint, self.live)
 
     # --- what the world hears --------------------------------------------------------------
     def handle(self, msg: Message) -> None:
@@ -195,11 +186,10 @@ class WorldAuthority:
         if isinstance(fault, DeadModule) and fault.module in self.live:
             self.live -= {fault.module}
             self.dead.add(fault.module)
-            self._send(RunControl(RunCommand.SHUTDOWN, **self.endpoint.envelope(fault.module)))
+            shut_down(self.endpoint, [fault.module])
         for module in sorted(self.live):
-            mask = broken_mask(world.cell_of(module), world.resolved_faults)
-            if mask != before[module]:
-                self._send(RunControl(RunCommand.START, None, 0, world.grid.size, mask, **self.endpoint.envelope(module)))
+            if broken_mask(world.cell_of(module), world.resolved_faults) != before[module]:
+                self._send(start_message(world, module, self.endpoint.envelope(module)))
 
     def _judge(self, module: int, target: Cell, pivot: Cell) -> Motion | DenyReason:
         """The motion to carry out, or why not.
@@ -223,6 +213,18 @@ def contacts_message(world: World, module: int, envelope: Envelope) -> Neighbour
     around = [world.module_at(n) for n in neighbours(cell)]
     touching = tuple(m for m in around if m is not None)
     return NeighbourChanged(cell, contacts_mask(cell, world.is_occupied), touching, **envelope)
+
+
+def start_message(world: World, module: int, envelope: Envelope, goal: Cell | None = None, max_steps: int = 0) -> RunControl:
+    """START: the lattice size and the module's broken connectors, and for the mobile Catom its goal and budget."""
+    mask = broken_mask(world.cell_of(module), world.resolved_faults)
+    return RunControl(RunCommand.START, goal, max_steps, world.grid.size, mask, **envelope)
+
+
+def shut_down(endpoint: Endpoint, modules: Iterable[int]) -> None:
+    """Tell ``modules`` to leave the run, in id order."""
+    for module in sorted(modules):
+        endpoint.send(RunControl(RunCommand.SHUTDOWN, **endpoint.envelope(module)))
 
 
 def judge_motion(world: World, rule: str, module: int, target: Cell, pivot: Cell) -> Motion | DenyReason:
@@ -324,17 +326,15 @@ class RoundAuthority:
 
     def start(self) -> None:
         """Tell every live module its contacts, the lattice size and its broken connectors."""
-        grid = self.world.grid.size
         for module in sorted(self.live):
-            self._send(contacts_message(self.world, module, self.endpoint.envelope(module)))
-            mask = broken_mask(self.world.cell_of(module), self.world.resolved_faults)
-            self._send(RunControl(RunCommand.START, None, 0, grid, mask, **self.endpoint.envelope(module)))
+            envelope = self.endpoint.envelope(module)
+            self._send(contacts_message(self.world, module, envelope))
+            self._send(start_message(self.world, module, envelope))
         self.running = True
 
     def shutdown(self) -> None:
         self.running = False
-        for module in sorted(self.live):
-            self._send(RunControl(RunCommand.SHUTDOWN, **self.endpoint.envelope(module)))
+        shut_down(self.endpoint, self.live)
 
     def handle(self, msg: Message) -> None:
         if isinstance(msg, MotionRequest):
