@@ -19,7 +19,8 @@ The rules follow VisibleSim master's own reader (``simulatorCore/src/base/simula
   with x varying fastest, then y, then z. So a box never fills the last cell of the grid along
   any axis: VisibleSim clips against gridSize - 1 and then stops before the end.
 * ``blocksLine`` and ``blockBox`` are forbidden with ``ids="MANUAL"``; their attributes other than
-  the ones they interpret are handed to every module they create, as VisibleSim does.
+  the ones they interpret are handed to every module they create, as VisibleSim does (but not a
+  ``position``: the line or box places its modules).
 * ``ids="RANDOM"``: the ids 1, 1 + step, 1 + 2 step... are shuffled by ``std::shuffle`` with a
   ``std::mt19937`` seeded by ``idseed`` (or the simulation seed). :func:`random_ids` reproduces
   libstdc++'s shuffle and bounded draw (tested against GCC 12; GCC 11 has the same code), so the
@@ -93,8 +94,9 @@ MAX_GRID_CELLS = 1 << 27
 MAX_MODULES = 1 << 20
 
 _BLOCK_KEYS = frozenset({"position", "color", "orientation", "id"})
-_LINE_KEYS = frozenset({"color", "orientation", "line", "plane", "values", "id"})
-_BOX_KEYS = frozenset({"color", "orientation", "boxOrigin", "boxSize", "id"})
+#: A line or box places its modules itself: a ``position`` on it means nothing and is not handed on.
+_LINE_KEYS = _BLOCK_KEYS | {"line", "plane", "values"}
+_BOX_KEYS = _BLOCK_KEYS | {"boxOrigin", "boxSize"}
 _BLOCK_LIST_KEYS = frozenset({"color", "orientation", "ids", "idseed", "idStep", "step"})
 _GRID_TARGET_FORMATS = ("grid", "relativeGrid")
 _OPAQUE_TARGET_FORMATS = ("csg",)

@@ -124,6 +124,14 @@ def test_block_box_hands_its_other_attributes_to_every_module():
     assert [m.attributes for m in config.world] == [{"isfree": "true"}, {"isfree": "true"}]
 
 
+def test_a_position_on_a_line_or_box_is_not_handed_on_and_the_config_writes_back():
+    config = parse_config(
+        doc('<blockList><blockBox boxSize="1,1,1" position="" a="b"/><blocksLine values="01" position="9,9,9"/></blockList>')
+    )
+    assert [m.attributes for m in config.world] == [{}, {"a": "b"}]
+    assert [m.cell for m in parse_config(config_to_xml(config)).world] == [m.cell for m in config.world]
+
+
 def test_block_list_defaults_apply_to_blocks_lines_and_boxes_without_their_own():
     config = parse_config(
         doc(
