@@ -105,6 +105,16 @@ def table(title: str | None, columns: Sequence[str], rows: Sequence[Sequence[Any
 
 
 @contextmanager
+def as_usage_error(*kinds: type[Exception]) -> Iterator[None]:
+    """Report ``kinds`` (``ValueError`` if none) raised inside as bad input: one line on stderr, exit 2."""
+    caught = kinds or (ValueError,)
+    try:
+        yield
+    except caught as error:
+        raise UsageError(str(error)) from None
+
+
+@contextmanager
 def atomic_output(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[Any]]:
     """Write ``path`` through a temporary file in its directory; on any error nothing is left."""
     target = Path(path)

@@ -38,6 +38,7 @@ from .policies.numpy_policy import DEFAULT_POLICY, load_policy
 from .sim.faults import ConnectorFault, DeadModule, Fault, FaultyCell, describe
 from .sim.lattice import neighbours
 from .sim.reconfiguration_scenarios import ReconfigurationScenario, get_reconfiguration, reconfiguration_from
+from .sim.scaffold import Scaffold
 from .sim.world import World
 from .sim.world_authority import RoundAuthority, is_connected
 
@@ -168,7 +169,7 @@ class WorldSensing:
     version: int = 0
 
 
-def draw_faults(scenario: ReconfigurationScenario, plan: ReconfigurationPlan, count: int, kind: str, seed: int) -> list[Fault]:
+def draw_faults(scaffold: Scaffold, plan: ReconfigurationPlan, count: int, kind: str, seed: int) -> list[Fault]:
     """``count`` faults of ``kind`` on the MMs the units cross and that stay (their frames are the units' pivots).
 
     Connector faults break a connector of such a frame Catom that faces a free cell; dead modules
@@ -179,7 +180,6 @@ def draw_faults(scenario: ReconfigurationScenario, plan: ReconfigurationPlan, co
     if count == 0:
         return []
     rng = np.random.default_rng(seed)
-    scaffold = scenario.initial_scaffold()
     world = scaffold.world()
     crossed = sorted({m for move in plan.moves for m in move.path[1:-1] if m in plan.target and m in plan.initial})
     if not crossed:
@@ -211,9 +211,8 @@ def draw_faults(scenario: ReconfigurationScenario, plan: ReconfigurationPlan, co
     return faults
 
 
-def target_cells(scenario: ReconfigurationScenario, plan: ReconfigurationPlan) -> set[tuple[int, int, int]]:
+def target_cells(scaffold: Scaffold, plan: ReconfigurationPlan) -> set[tuple[int, int, int]]:
     """The cells the final shape occupies (the plan's final MMs, filled ones with their filling)."""
-    scaffold = scenario.initial_scaffold()
     return {c for coord, filled in plan.final.items() for c in scaffold.tiling.meta_module(coord, filled).cells}
 
 
@@ -224,6 +223,7 @@ class Reconfiguration:
         self.config = config
         self.scenario: ReconfigurationScenario | None = None
         self.plan: ReconfigurationPlan | None = None
+        self.scaffold: Scaffold | None = None
         self.faults: list[Fault] = []
         self.catoms: list[ReconfigurationCatom] = []
         self.authority: RoundAuthority | None = None
@@ -234,7 +234,8 @@ class Reconfiguration:
         config = self.config
         self.scenario = config.scenario_of()
         self.plan = plan_two_stage(self.scenario.initial, self.scenario.target)
-        self.faults = draw_faults(self.scenario, self.plan, config.faults, config.kind, config.seed)
+        self.scaffold = self.scenario.initial_scaffold()
+        self.faults = draw_faults(self.scaffold, self.plan, config.faults, config.kind, config.seed)
         self.policy = load_policy(config.policy) if config.method == "rl" else None
 
     def run(self) -> ReconfigureResult:
@@ -243,7 +244,8 @@ class Reconfiguration:
         scenario, plan, config = self.scenario, self.plan, self.config
         assert scenario is not None and plan is not None
         began = time.perf_counter()
-        scaffold = scenario.initial_scaffold()
+        scaffold = self.scaffold
+        assert scaffold is not None
         world = scaffold.world()
         world.set_faults(self.faults)
         self.world = world
@@ -261,8 +263,8 @@ class Reconfiguration:
         return ZenohRounds(run, self.config.sessions) if self.config.transport == "zenoh" else MemoryRounds(run)
 
     def _run(self, delivery: RoundDelivery, world: World, setup: ReconfigurationSetup, began: float) -> ReconfigureResult:
-        scenario, plan, config = self.scenario, self.plan, self.config
-        assert scenario is not None and plan is not None
+        scenario, plan, config, scaffold = self.scenario, self.plan, self.config, self.scaffold
+        assert scenario is not None and plan is not None and scaffold is not None
         authority = self.authority = RoundAuthority(delivery.transport_for(WORLD_ID), world, CellGuard(), verify=config.verify)
         sensing = WorldSensing(world)
         cache = PlanCache(setup.rule)
@@ -307,7 +309,7 @@ class Reconfiguration:
             catoms=len(world),
             units=len(plan.moves),
             units_moved=sum(leader.finished for leader in leaders),
-            target_reached=set(world.cells) == target_cells(scenario, plan),
+            target_reached=set(world.cells) == target_cells(scaffold, plan),
             connected=is_connected(world),
             collisions=tally.collisions,
             iterations=len(plan.iterations),

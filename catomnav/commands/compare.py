@@ -13,6 +13,7 @@ from ..console import (
     EXIT_RUNTIME,
     UsageError,
     add_fault_placement_arguments,
+    as_usage_error,
     error_line,
     print_json,
     stderr,
@@ -103,7 +104,7 @@ def config_of(args: argparse.Namespace) -> CompareConfig:
         get_scenario(name)  # an unknown name is the user's error (exit 2)
     if args.timeout <= 0:
         raise UsageError("--timeout must be positive")
-    try:
+    with as_usage_error():
         return CompareConfig(
             scenarios=tuple(args.scenario),
             faults=tuple(args.faults),
@@ -122,16 +123,12 @@ def config_of(args: argparse.Namespace) -> CompareConfig:
             repair_radius=args.repair_radius,
             timeout=args.timeout,
         )
-    except ValueError as error:
-        raise UsageError(str(error)) from None
 
 
 def run(args: argparse.Namespace) -> int:
     config = config_of(args)
-    try:
+    with as_usage_error(PolicyFileError, LayoutMismatchError):
         policy = load_policy(config.policy)
-    except (PolicyFileError, LayoutMismatchError) as error:
-        raise UsageError(str(error)) from None
     try:
         with Progress(console=stderr, transient=True) as progress:
             task = progress.add_task("comparing", total=None)

@@ -7,7 +7,7 @@ from typing import Any
 
 from rich.progress import Progress
 
-from ..console import UsageError, add_fault_placement_arguments, cell_key, print_json, stderr, stdout, table
+from ..console import UsageError, add_fault_placement_arguments, as_usage_error, cell_key, print_json, stderr, stdout, table
 from ..policies.evaluation import BlindAStarAgent, EvaluationReport, OracleAStarAgent, PolicyAgent, evaluate
 from ..policies.multi_evaluation import DEFAULT_EPISODES, IndependentAStarAgents, SharedPolicyAgent, evaluate_multi
 from ..policies.numpy_policy import load_policy
@@ -132,10 +132,8 @@ def run_multi_agent(args: argparse.Namespace) -> int:
         raise UsageError("--faults and --baselines do not apply to --multi-agent (the A* baseline is always run)")
     policy = load_policy(args.policy)
     start = "fixed" if args.start == "fixed" else "random"
-    try:
+    with as_usage_error():  # no room for that many Catoms
         env = MultiNavigationEnv(args.scenario, agents, start=start, max_steps=args.max_steps, layout=policy.layout.name)
-    except ValueError as error:  # no room for that many Catoms
-        raise UsageError(str(error)) from None
     n = args.episodes or DEFAULT_EPISODES
     reports = []
     with Progress(console=stderr, transient=True, disable=n < 20) as progress:

@@ -13,6 +13,7 @@ from ..console import (
     EXIT_RUNTIME,
     UsageError,
     add_fault_placement_arguments,
+    as_usage_error,
     cell_argument,
     cell_key,
     error_line,
@@ -80,7 +81,7 @@ def config_of(args: argparse.Namespace) -> LaunchConfig:
         raise UsageError("--processes goes with --transport zenoh; in memory every Catom runs in this process")
     if args.timeout <= 0:
         raise UsageError("--timeout must be positive")
-    try:
+    with as_usage_error():
         return LaunchConfig(
             scenario=args.scenario,
             goal=args.goal,
@@ -96,8 +97,6 @@ def config_of(args: argparse.Namespace) -> LaunchConfig:
             timeout=args.timeout,
             pilot=PilotSettings(args.method),
         )
-    except ValueError as error:
-        raise UsageError(str(error)) from None
 
 
 def _terminate(signum: int, frame: FrameType | None) -> None:
@@ -106,10 +105,8 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
 
 def run(args: argparse.Namespace) -> int:
     launcher = Launcher(config_of(args))
-    try:
+    with as_usage_error(PolicyFileError, LayoutMismatchError, ValueError):  # ValueError: a goal the episode cannot have
         launcher.prepare()
-    except (PolicyFileError, LayoutMismatchError, ValueError) as error:  # ValueError: a goal the episode cannot have
-        raise UsageError(str(error)) from None
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     try:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..console import EXIT_FAILED, EXIT_OK, EXIT_RUNTIME, UsageError, error_line, print_json, table
+from ..console import EXIT_FAILED, EXIT_OK, EXIT_RUNTIME, UsageError, as_usage_error, error_line, print_json, table
 from ..console import stderr as err_console
 from ..console import stdout as out_console
 from ..modules.reconfiguration import METHODS
@@ -55,7 +55,7 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
         raise UsageError("--target goes with --initial (a --scenario has its own target)")
     if args.sessions is not None and args.transport != "zenoh":
         raise UsageError("--sessions goes with --transport zenoh")
-    try:
+    with as_usage_error():
         return ReconfigureConfig(
             scenario=args.scenario,
             initial=args.initial,
@@ -69,8 +69,6 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
             policy=args.policy,
             verify=args.verify,
         )
-    except ValueError as error:
-        raise UsageError(str(error)) from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,10 +77,8 @@ def run(args: argparse.Namespace) -> int:
             print(name)
         return EXIT_OK
     run_ = Reconfiguration(config_of(args))
-    try:
+    with as_usage_error(PolicyFileError, LayoutMismatchError):
         run_.prepare()
-    except (PolicyFileError, LayoutMismatchError) as error:
-        raise UsageError(str(error)) from None
     with err_console.status("reconfiguring"):
         result = run_.run()
     if args.render:

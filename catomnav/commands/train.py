@@ -6,7 +6,7 @@ import argparse
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from ..console import UsageError, stdout, table
+from ..console import UsageError, as_usage_error, stdout, table
 from ..sim.multi_navigation_env import MultiNavigationEnv, MultiRewardConfig
 from ..sim.observation import LAYOUTS
 from ..sim.scenarios import get_scenario
@@ -164,7 +164,5 @@ def check_room(scenario: str, agents: int) -> None:
     """A usage error, before any work, if the scenario cannot hold that many navigating Catoms."""
     if agents < 1:
         raise UsageError("--agents must be at least 1")
-    try:
+    with as_usage_error():
         MultiNavigationEnv(scenario, agents)
-    except ValueError as error:
-        raise UsageError(str(error)) from None
