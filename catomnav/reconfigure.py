@@ -21,6 +21,7 @@ sender, so the outcome, the counts included, is the same on both.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -45,6 +46,9 @@ from .sim.world_authority import RoundAuthority, is_connected
 TRANSPORTS = ("memory", "zenoh")
 FAULT_KINDS = ("connector", "module", "cell")
 STALL_ROUNDS = 150
+PROGRESS_EVERY = 10  # rounds
+
+RoundProgress = Callable[[int, int, int], None]  # (rounds so far, units moved, units in all)
 
 
 @dataclass(frozen=True)
@@ -238,7 +242,8 @@ class Reconfiguration:
         self.faults = draw_faults(self.scaffold, self.plan, config.faults, config.kind, config.seed)
         self.policy = load_policy(config.policy) if config.method == "rl" else None
 
-    def run(self) -> ReconfigureResult:
+    def run(self, progress: RoundProgress | None = None) -> ReconfigureResult:
+        """Carry the plan out; ``progress`` hears how it goes every ``PROGRESS_EVERY`` rounds."""
         if self.plan is None:
             self.prepare()
         scenario, plan, config = self.scenario, self.plan, self.config
@@ -254,7 +259,7 @@ class Reconfiguration:
         setup = ReconfigurationSetup.of(plan, scaffold, dead, config.method)
         delivery = self._delivery()
         try:
-            return self._run(delivery, world, setup, began)
+            return self._run(delivery, world, setup, began, progress)
         finally:
             delivery.close()
 
@@ -262,7 +267,14 @@ class Reconfiguration:
         run = run_id()  # the same length on both transports, so byte counts agree
         return ZenohRounds(run, self.config.sessions) if self.config.transport == "zenoh" else MemoryRounds(run)
 
-    def _run(self, delivery: RoundDelivery, world: World, setup: ReconfigurationSetup, began: float) -> ReconfigureResult:
+    def _run(
+        self,
+        delivery: RoundDelivery,
+        world: World,
+        setup: ReconfigurationSetup,
+        began: float,
+        progress: RoundProgress | None,
+    ) -> ReconfigureResult:
         scenario, plan, config, scaffold = self.scenario, self.plan, self.config, self.scaffold
         assert scenario is not None and plan is not None and scaffold is not None
         authority = self.authority = RoundAuthority(delivery.transport_for(WORLD_ID), world, CellGuard(), verify=config.verify)
@@ -297,6 +309,8 @@ class Reconfiguration:
             if quiet >= config.stall_rounds:
                 stall = self._stall(rounds - quiet)
                 break
+            if progress is not None and rounds % PROGRESS_EVERY == 0:
+                progress(rounds, sum(leader.finished for leader in leaders), len(leaders))
         else:
             if not all(leader.finished for leader in leaders):
                 stall = self._stall(rounds)

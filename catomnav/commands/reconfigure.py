@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from rich.progress import Progress, TextColumn
+
 from ..console import EXIT_FAILED, EXIT_OK, EXIT_RUNTIME, UsageError, as_usage_error, error_line, print_json, table
 from ..console import stderr as err_console
 from ..console import stdout as out_console
@@ -62,7 +64,7 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
             target=args.target,
             method=args.method,
             transport=args.transport,
-            sessions=args.sessions or 2,
+            sessions=2 if args.sessions is None else args.sessions,
             faults=args.faults,
             kind=args.kind,
             seed=args.seed,
@@ -79,8 +81,14 @@ def run(args: argparse.Namespace) -> int:
     run_ = Reconfiguration(config_of(args))
     with as_usage_error(PolicyFileError, LayoutMismatchError):
         run_.prepare()
-    with err_console.status("reconfiguring"):
-        result = run_.run()
+    columns = (*Progress.get_default_columns(), TextColumn("{task.fields[rounds]} rounds"))
+    with Progress(*columns, console=err_console, transient=True) as bar:
+        task = bar.add_task("units moved", total=None, rounds=0)
+
+        def show(rounds: int, moved: int, units: int) -> None:
+            bar.update(task, completed=moved, total=units, rounds=rounds)
+
+        result = run_.run(show)
     if args.render:
         assert run_.initial_world is not None and run_.world is not None
         render_before_after(args.render, run_.initial_world, run_.world, title=f"{result.scenario} ({result.method})")

@@ -59,6 +59,7 @@ def test_render_draws_the_shape_before_and_after(capsys, tmp_path):
         ["--initial", "move-one-step"],
         ["--scenario", "move-one-step", "--target", "ltoc"],
         ["--scenario", "move-one-step", "--sessions", "2"],
+        ["--scenario", "move-one-step", "--transport", "zenoh", "--sessions", "0"],
         ["--scenario", "move-one-step", "--faults", "-1"],
         ["--initial", "/no/such/file.json", "--target", "ltoc"],
     ],
