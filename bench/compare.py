@@ -2,9 +2,12 @@
 
 Bars: on paper-3mm with 1 fault on the path, the learned firmware uses >= 10x fewer module-to-module
 messages than gather-graph A* at equal or better success (ratio reported for 0-3 faults, faults at
-the start and faults appearing on the way); messages per navigation on several scaffold sizes, the
-learned firmware's not growing with the size. Writes bench/results/compare.json and two plots.
-Wall times are single runs on a shared machine: read them as orders of magnitude.
+the start and faults appearing on the way, against the gather with records relayed one by one as
+specified and against the aggregated echo, the stronger baseline); messages per navigation on
+several scaffold sizes, the learned firmware's not growing with the size (navigations between
+nearest goals, so that their length stays the same; random pairs of goals as well). Writes
+bench/results/compare.json and three plots. Wall times are single runs on a shared machine: read
+them as orders of magnitude.
 """
 
 from __future__ import annotations
@@ -18,8 +21,9 @@ from catomnav.compare import CompareConfig, run_compare
 from catomnav.plots import plot_compare
 
 PAPER_EPISODES = 110  # 10 per goal
-SIZES = ("paper-3mm", "scaffold-2x2x2", "scaffold-3x3x3", "scaffold-4x4x4")
+SIZES = ("paper-3mm", "scaffold-2x2x2", "scaffold-3x3x3", "scaffold-4x4x4", "scaffold-5x5x5")
 SIZE_EPISODES = 30
+SIZE_METHODS = ("rl", "gather-astar")
 SIZE_MAX_STEPS = 200  # the longest paths of scaffold-4x4x4 need more than the default 50 attempts
 
 
@@ -45,40 +49,48 @@ def ratios(rows: list[dict[str, Any]]) -> dict[int, dict[str, Any]]:
 
 
 def main() -> None:
-    at_start, start_s = timed(CompareConfig(episodes=PAPER_EPISODES))
-    on_the_way, way_s = timed(CompareConfig(episodes=PAPER_EPISODES, mid_episode=1.0))
-    sizes, sizes_s = timed(CompareConfig(scenarios=SIZES, faults=(0, 1), episodes=SIZE_EPISODES, max_steps=SIZE_MAX_STEPS))
-    plot_compare(at_start["rows"], RESULTS / "compare_paper.png", title="paper-3mm, connector faults on the path")
-    plot_compare(sizes["rows"], RESULTS / "compare_sizes.png", title="connector faults on the path, random start/goal pairs")
+    studies: dict[str, dict[str, Any]] = {}
+    walls: dict[str, float] = {}
+    for replies in ("per-record", "aggregated"):
+        for label, mid in (("at start", 0.0), ("on the way", 1.0)):
+            key = f"{replies}, {label}"
+            config = CompareConfig(episodes=PAPER_EPISODES, mid_episode=mid, gather_replies=replies)
+            studies[key], walls[key] = timed(config)
+    for start in ("near", "goals"):
+        config = CompareConfig(
+            SIZES, (0, 1), methods=SIZE_METHODS, episodes=SIZE_EPISODES, start=start, max_steps=SIZE_MAX_STEPS
+        )
+        studies[f"sizes, {start}"], walls[f"sizes, {start}"] = timed(config)
+    title = "paper-3mm, connector faults on the path, gather"
+    plot_compare(studies["per-record, at start"]["rows"], RESULTS / "compare_paper.png", title=f"{title} per record")
+    aggregated = RESULTS / "compare_paper_aggregated.png"
+    plot_compare(studies["aggregated, at start"]["rows"], aggregated, title=f"{title} aggregated")
+    plot_compare(studies["sizes, near"]["rows"], RESULTS / "compare_sizes.png", title="navigations between nearest goals")
     rows = []
-    for label, data in (("at start", at_start), ("on the way", on_the_way)):
+    for key, data in studies.items():
+        if key.startswith("sizes"):
+            continue
         for faults, r in ratios(data["rows"]).items():
             rows.append(
                 (
-                    f"paper-3mm, {faults} fault(s) {label}: gather-astar / rl messages",
+                    f"paper-3mm, {faults} fault(s) {key.split(', ')[1]}: gather-astar ({key.split(', ')[0]}) / rl messages",
                     f"{r['ratio']:.2f}",
                     f">= 10 (success rl {r['rl_success']:.1%}, gather {r['gather_success']:.1%})",
                 )
             )
-    for r in sizes["rows"]:
-        if r["faults"] == 0:
-            rows.append(
-                (
-                    f"{r['catoms']} Catoms, {r['method']}: messages / navigation (per motion)",
-                    f"{r['mean_messages']:.0f} ({r['messages_per_motion'] or 0:.1f})",
-                    f"success {r['success_rate']:.0%}",
+    for start in ("near", "goals"):
+        for r in studies[f"sizes, {start}"]["rows"]:
+            if r["faults"] == 0:
+                rows.append(
+                    (
+                        f"{r['catoms']} Catoms ({start}), {r['method']}: messages / navigation (per motion)",
+                        f"{r['mean_messages']:.0f} ({r['messages_per_motion'] or 0:.1f})",
+                        f"success {r['success_rate']:.0%}",
+                    )
                 )
-            )
-    runs = 2 * PAPER_EPISODES * 4 * 4
-    rows.append(("paper-3mm: wall ms per run (memory, all methods)", f"{1000 * (start_s + way_s) / runs:.1f}", "report"))
-    rows.append(("sizes study: wall s", f"{sizes_s:.0f}", "report"))
-    report(
-        "compare",
-        rows,
-        {
-            "paper_faults_at_start": at_start,
-            "paper_faults_on_the_way": on_the_way,
-            "sizes": sizes,
-            "wall_s": {"paper_at_start": start_s, "paper_on_the_way": way_s, "sizes": sizes_s},
-        },
-    )
+    paper = [key for key in walls if not key.startswith("sizes")]
+    runs = len(paper) * PAPER_EPISODES * 4 * 4
+    per_run_ms = 1000 * sum(walls[k] for k in paper) / runs
+    rows.append(("paper-3mm: wall ms per run (memory, all methods)", f"{per_run_ms:.1f}", "report"))
+    rows.append(("sizes studies: wall s", f"{walls['sizes, near'] + walls['sizes, goals']:.0f}", "report"))
+    report("compare", rows, {"studies": studies, "wall_s": walls})

@@ -2,7 +2,8 @@
 
 For each scenario and fault level, :func:`compare_episodes` draws the episodes once: start and goal
 (the scenario's start and its goals in turn for ``paper-3mm``, the paper's protocol; random pairs of
-a generated scaffold's goals otherwise), the faults present at the start and those appearing on the
+a generated scaffold's goals otherwise, or pairs of nearest goals, so that the navigation keeps its
+length as the structure grows), the faults present at the start and those appearing on the
 way. Every method then runs every episode through the firmware (``catomnav.launch``: the world
 authority and one firmware actor per Catom, in memory or over Zenoh), so that all of them meet the
 same goals and the same faults, and every message is counted by the transport.
@@ -16,7 +17,8 @@ are counted apart (``unreachable``) and left out of every mean: no method could 
 The same seed gives the same episodes, and the same table on both transports except for two things
 the order of arrival decides over Zenoh: the bytes of a gather (each record travels up its depth in
 the echo tree, see ``catomnav.modules.gather_navigator``) and the rounds (not measured there).
-Message counts do not depend on it.
+Message counts do not depend on it, unless the gather's records travel one by one
+(``gather_replies="per-record"``: one message per record and hop, so the tree decides the count).
 """
 
 from __future__ import annotations
@@ -34,18 +36,20 @@ from .modules.gather_navigator import METHODS, PilotSettings
 from .policies.evaluation import episode_options
 from .policies.numpy_policy import DEFAULT_POLICY, NumpyPolicy, load_policy
 from .sim.fault_model import FAULT_KINDS, PROTOCOLS, FaultModel, FaultSchedule
+from .sim.lattice import Cell
 from .sim.navigation_env import NavigationEnv
 from .sim.scenarios import get_scenario
 
-STARTS = ("auto", "fixed", "goals")
+STARTS = ("auto", "fixed", "goals", "near")
 Progress = Callable[[int, int, str], None]  # (runs done, runs in all, what runs now)
 
 
 @dataclass(frozen=True)
 class CompareConfig:
     """What to compare. ``episodes`` per scenario and fault level (None: one per goal of the scenario);
-    ``start``: ``fixed`` (the scenario's start), ``goals`` (random start among the goals), or ``auto``
-    (fixed for ``paper-3mm``, goals for the generated scaffolds)."""
+    ``start``: ``fixed`` (the scenario's start), ``goals`` (random start among the goals), ``near`` (a
+    random start among the goals nearest the goal: a navigation of the same length whatever the size
+    of the structure), or ``auto`` (fixed for ``paper-3mm``, goals for the generated scaffolds)."""
 
     scenarios: tuple[str, ...] = ("paper-3mm",)
     faults: tuple[int, ...] = (0, 1, 2, 3)
@@ -62,6 +66,7 @@ class CompareConfig:
     max_steps: int = 50
     gather_radius: int | None = None
     repair_radius: int = 1
+    gather_replies: str = "aggregated"
     timeout: float = 120.0
 
     def __post_init__(self) -> None:
@@ -93,13 +98,24 @@ class CompareConfig:
             seed=self.seed,
             max_steps=self.max_steps,
             timeout=self.timeout,
-            pilot=PilotSettings(method, self.gather_radius, self.repair_radius),
+            pilot=PilotSettings(method, self.gather_radius, self.repair_radius, gather_replies=self.gather_replies),
         )
 
     def start_mode(self, scenario: str) -> str:
-        if self.start != "auto":
-            return self.start
-        return "fixed" if scenario == "paper-3mm" else "goals"
+        """The environment's start mode (``near`` draws among the goals too)."""
+        if self.start == "auto":
+            return "fixed" if scenario == "paper-3mm" else "goals"
+        return "goals" if self.start == "near" else self.start
+
+
+def nearest_start(env: NavigationEnv, goal: Cell, rng: np.random.Generator) -> Cell:
+    """A random one of the goals at the smallest motion distance from ``goal`` (the scenario's start if none)."""
+    distances = {g: env.graph.distance(g, goal) for g in env.goals if g != goal}
+    reachable = {g: d for g, d in distances.items() if d is not None}
+    if not reachable:
+        return env.scenario.start
+    nearest = sorted(g for g, d in reachable.items() if d == min(reachable.values()))
+    return nearest[int(rng.integers(len(nearest)))]
 
 
 def compare_episodes(env: NavigationEnv, config: CompareConfig, count: int) -> tuple[list[Episode], int]:
@@ -114,7 +130,10 @@ def compare_episodes(env: NavigationEnv, config: CompareConfig, count: int) -> t
     episodes, unreachable = [], 0
     for k in range(config.episodes or len(env.goals)):
         goal = env.goals[k % len(env.goals)]
-        start = tuple(episode_options(env, goal, pairs).get("start", env.scenario.start))
+        if config.start == "near":
+            start = nearest_start(env, goal, pairs)
+        else:
+            start = tuple(episode_options(env, goal, pairs).get("start", env.scenario.start))
         schedule = model.sample(draws, env.graph, start, goal) if model else FaultSchedule()  # type: ignore[arg-type]
         if env.graph.distance(start, goal, schedule.all) is None:  # type: ignore[arg-type]
             unreachable += 1
@@ -191,5 +210,6 @@ def run_compare(config: CompareConfig, progress: Progress | None = None, policy:
         "mid_episode": config.mid_episode,
         "transport": config.transport,
         "seed": config.seed,
+        "gather_replies": config.gather_replies,
         "rows": rows,
     }

@@ -19,7 +19,7 @@ from typing import Annotated, ClassVar, TypeVar
 from . import wire
 from .wire import Cell, Record
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 WORLD_ID = 0  # the world authority; module ids are >= 1
 MAX_KIND = 127  # kind ids stay a one-byte msgpack fixint
 MAX_RECORDS = 16384  # longest GatherReply: a gathered region of a large ensemble
@@ -61,6 +61,13 @@ class RunCommand(IntEnum):
     START = 1
     STOP = 2
     SHUTDOWN = 3
+
+
+class Relay(IntEnum):
+    """How a gather's records travel back to its origin."""
+
+    AGGREGATED = 0  # one reply per link of the echo tree, carrying the records of the subtree below it
+    PER_RECORD = 1  # every record on its own, one message per record and hop
 
 
 class Level(IntEnum):
@@ -255,18 +262,25 @@ class GatherRequest(Message):
     origin: NodeId
     request_id: Seq
     ttl: Ttl
+    relay: Annotated[Relay, wire.EnumCode(Relay)] = Relay.AGGREGATED
 
 
 @register
 @dataclass(frozen=True, slots=True)
 class GatherReply(Message):
-    """Records ``(cell, occupied_mask, broken_mask)`` relayed back towards ``origin``."""
+    """Records ``(cell, occupied_mask, broken_mask)`` relayed back towards ``origin``.
+
+    ``total`` is 0 on a record relayed on its way (``Relay.PER_RECORD``); the sender's last reply of a
+    gather gives the number of records it sent in all, this one's included, or carries none: whatever
+    the order of arrival, its receiver knows when the sender's part is complete.
+    """
 
     KIND = 19
     TRAFFIC = Traffic.MODULE
     origin: NodeId
     request_id: Seq
     records: RecordsField
+    total: Count = 0
 
 
 @register

@@ -6,11 +6,15 @@ tells it (``NeighbourChanged``: its cell, which connectors touch a module and wh
 the fate of its motion requests. Everything else comes from its neighbours:
 
 * every Catom answers a ``NeighbourQuery`` with its cell, its contacts and its broken connectors;
-* the mobile Catom, before each decision at a new cell, queries every module it touches, builds
-  its :class:`~catomnav.sim.local_view.LocalView` from the replies exactly as ``view_in`` builds it
+* the mobile Catom, before each decision at a new cell, queries the modules it touches that it has
+  not heard from (a :class:`~catomnav.modules.report_memory.ReportMemory` keeps the others'
+  answers, good while the structure stands still), builds its
+  :class:`~catomnav.sim.local_view.LocalView` from the answers exactly as ``view_in`` builds it
   from the world, lets its :class:`~catomnav.modules.navigator.Navigator` pick a motion and asks
-  the world for it; after a denial it decides again on the same view; it sends STOP to the world
-  at the goal, at the step limit, or when no choice is left.
+  the world for it; after a denial it decides again on the same view (and forgets the answers it
+  kept: the denial says the structure is not what they told); it sends STOP to the world at the
+  goal, at the step limit, or when no choice is left. ``remember_reports=False`` makes it query
+  every module it touches at every cell (for Catoms that move among other moving Catoms).
 
 Silent neighbours: the mover waits only for the neighbours its transport reports alive (a dead
 module runs no firmware; a killed process drops its liveliness token), stops waiting for one that
@@ -51,6 +55,7 @@ from ..sim.lattice import N_DIRECTIONS, Cell, Grid, direction_to
 from ..sim.local_view import LocalView, NeighbourReport
 from .gather_navigator import GatherRelay
 from .navigator import Navigator, Policy
+from .report_memory import ReportMemory
 
 REPLY_TIMEOUT_S = 5.0  # a live neighbour that has not answered by then is taken as silent
 Clock = Callable[[], float]
@@ -84,7 +89,7 @@ class Catom:
     ``clock`` gives seconds for reply timeouts (monotonic, or virtual on the in-memory transport);
     ``decision_times`` collects, per decision, the wall-clock seconds from the event that called for
     it (start, motion done, denial) to the motion request. ``pilot`` (None: the learned navigator)
-    makes the strategy of this Catom if it is told to move.
+    makes the strategy of this Catom if it is told to move; ``remember_reports``, see the module docstring.
     """
 
     def __init__(
@@ -95,8 +100,10 @@ class Catom:
         clock: Clock,
         reply_timeout: float = REPLY_TIMEOUT_S,
         pilot: PilotFactory | None = None,
+        remember_reports: bool = True,
     ) -> None:
         self.policy = policy
+        self.memory = ReportMemory() if remember_reports else None
         self.make_pilot = pilot
         self.pilot: Pilot | None = None
         self.relay = GatherRelay(self)
@@ -157,6 +164,8 @@ class Catom:
         if self.shut_down:
             return
         self.relay.on_departed(node)
+        if self.memory is not None:
+            self.memory.forget(node)
         if self.pilot is not None:
             self.pilot.on_departed(node)
         if node in self.neighbours.values():
@@ -180,6 +189,8 @@ class Catom:
         bits = [d for d in range(N_DIRECTIONS) if msg.occupied_mask >> d & 1]
         if len(bits) != len(msg.neighbours) or {WORLD_ID, self.node_id} & set(msg.neighbours):
             return  # malformed: one other module per touching connector
+        if self.memory is not None and msg.cell == self.cell:
+            self.memory.forget()  # its contacts changed, and not by its own motion: something moved or died
         self.cell = msg.cell
         self.contacts = msg.occupied_mask
         self.neighbours = dict(zip(bits, msg.neighbours, strict=True))
@@ -223,14 +234,16 @@ class Catom:
             self._decide(self._view)
 
     def _query(self) -> None:
-        """Ask every touching module about itself; wait for those that can answer."""
+        """Ask every touching module it has no answer from about itself; wait for those that can answer."""
+        assert self.cell is not None
         self._seq += 1
         self._querying = True
-        self._reports = {}
+        self._reports = {} if self.memory is None else self.memory.recall(self.cell, self.neighbours)
+        asked = [m for d, m in self.neighbours.items() if d not in self._reports]
         alive = self.endpoint.transport.alive()
-        self._awaiting = {m for m in self.neighbours.values() if m in alive}
+        self._awaiting = {m for m in asked if m in alive}
         self._deadline = self.clock() + self.reply_timeout
-        for module in self.neighbours.values():
+        for module in asked:
             self._send(NeighbourQuery(self._seq, **self.endpoint.envelope(module)))
         self._maybe_decide()
 
@@ -240,7 +253,10 @@ class Catom:
         d = direction_to(self.cell, msg.cell)
         if d is None or self.neighbours.get(d) != msg.sender:
             return  # not the module behind that connector
-        self._reports[d] = NeighbourReport(msg.occupied_mask, msg.broken_mask)
+        report = NeighbourReport(msg.occupied_mask, msg.broken_mask)
+        self._reports[d] = report
+        if self.memory is not None:
+            self.memory.remember(msg.sender, msg.cell, self.cell, report)
         self._awaiting.discard(msg.sender)
         self._maybe_decide()
 
@@ -266,6 +282,8 @@ class Catom:
         if self.navigator is None or self._requested is None or msg.sender != WORLD_ID or msg.seq != self._seq:
             return
         self.navigator.refused(self._requested)
+        if self.memory is not None:
+            self.memory.forget()
         self._next_decision()
 
     def on_motion_done(self, msg: MotionDone) -> None:

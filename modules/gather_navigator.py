@@ -27,17 +27,27 @@ The gather is an echo wave (Segall's propagation of information with feedback), 
    that forwarded to each other take each other's request as the answer, so nothing more crosses
    that link; a request from a Catom it did not forward to (its ttl ran out) it answers at once
    with an empty reply;
-4. once every awaited answer is in, a Catom sends its parent one ``GatherReply`` holding its own
-   record ``(cell, contacts, broken connectors)`` and every record its answers brought: one reply
-   per link of the tree, carrying that subtree's records.
+4. how the records travel back is the origin's choice (``GatherRequest.relay``):
 
-Each of these sends is one module-to-module hop, counted by the transport. With no radius, every
-link between two live Catoms carries exactly two messages (request and reply along the tree, or two
-crossing requests), and every link from a live Catom into a dead one carries one request: a gather
-costs ``2 |E_live| + |E_live,dead|`` messages whatever the order of arrival. Its bytes depend on the
-tree (each record travels up as many hops as its Catom is deep), hence on the order of arrival; with
-a radius, so does who is reached. A Catom keeps the state of the newest gather of each origin only,
-so duplicates are recognised by request id and older gathers are dropped.
+   * aggregated (the default): once every awaited answer is in, a Catom sends its parent one
+     ``GatherReply`` holding its own record and every record its answers brought: one reply per
+     link of the tree, carrying that subtree's records;
+   * per record (the baseline read word for word: every answer relayed on its own): a relay passes
+     each record from below to its parent as it comes, and sends its own once every awaited answer
+     is in (its last reply says how many records it sent in all, so its parent knows when it is
+     complete whatever the order of arrival). More messages, and more bytes (an envelope per
+     record and hop): a weaker baseline.
+
+Each of these sends is one module-to-module hop, counted by the transport. With no radius, the
+requests cost ``2 |E_live| + |E_live,dead| - (N_live - 1)`` messages whatever the order of arrival
+(every Catom sends one to each module it touches but its parent). Aggregated, the replies add one
+per link of the tree, so that every link between two live Catoms carries exactly two messages
+(request and reply along the tree, or two crossing requests) and every link from a live Catom into
+a dead one carries one request. Per record, the replies add each record's depth in the tree, so
+their count (like the bytes in both modes) depends on the tree, hence on the order of arrival
+(deterministic in memory, not over Zenoh); with a radius, so does who is reached. A Catom keeps
+the state of the newest gather of each origin only, so duplicates are recognised by request id and
+older gathers are dropped.
 
 A relay never gives up on a silent live neighbour (its parent could not tell a slow subtree from a
 lost one); the origin does: a gather not complete after ``gather_timeout`` seconds ends the run with
@@ -46,8 +56,9 @@ the outcome ``gather-timeout``.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from ..messaging import (
@@ -58,6 +69,7 @@ from ..messaging import (
     MotionDeny,
     MotionDone,
     MotionRequest,
+    Relay,
     RunCommand,
     RunControl,
 )
@@ -74,6 +86,7 @@ if TYPE_CHECKING:
 METHODS = ("rl", "gather-astar", "local-repair", "oracle")
 WHOLE_STRUCTURE = MAX_U16  # the ttl of a gather without radius: more hops than any structure is deep
 GATHER_TIMEOUT_S = 30.0
+GATHER_REPLIES = {"per-record": Relay.PER_RECORD, "aggregated": Relay.AGGREGATED}
 
 
 # --- the static side: every Catom ------------------------------------------------------------------
@@ -84,12 +97,21 @@ class _Wave:
     """One Catom's part in one gather."""
 
     request_id: int
+    relay: Relay
     parent: int | None  # None at the origin
     forwarded: frozenset[int]
     awaiting: set[int]
-    records: list[Record]
+    records: list[Record]  # to send up at the end (kept whole at the origin, and when aggregating)
     done: Callable[[list[Record]], None] | None = None  # the origin's continuation
     finished: bool = False
+    sent: int = 0  # records relayed up one by one so far (per record)
+    received: Counter[int] = field(default_factory=Counter)  # records from each awaited neighbour
+    expected: dict[int, int] = field(default_factory=dict)  # ... and how many each said it sent in all
+
+    @property
+    def keeps(self) -> bool:
+        """Whether records wait here for the end (else each goes up as it comes)."""
+        return self.parent is None or self.relay is Relay.AGGREGATED
 
 
 class GatherRelay:
@@ -100,13 +122,19 @@ class GatherRelay:
         self._waves: dict[int, _Wave] = {}  # by origin: the newest gather of each
         self._last_id = 0
 
-    def gather(self, ttl: int, done: Callable[[list[Record]], None]) -> None:
+    def gather(self, ttl: int, done: Callable[[list[Record]], None], relay: Relay = Relay.AGGREGATED) -> None:
         """Gather the records of the Catoms up to ``ttl`` hops away; ``done`` gets them once all are in."""
         self._last_id += 1
-        self._join(self.catom.node_id, self._last_id, None, ttl, done)
+        self._join(self.catom.node_id, self._last_id, relay, None, ttl, done)
 
     def _join(
-        self, origin: int, request_id: int, parent: int | None, ttl: int, done: Callable[[list[Record]], None] | None = None
+        self,
+        origin: int,
+        request_id: int,
+        relay: Relay,
+        parent: int | None,
+        ttl: int,
+        done: Callable[[list[Record]], None] | None = None,
     ) -> None:
         catom = self.catom
         assert catom.cell is not None
@@ -114,10 +142,10 @@ class GatherRelay:
         targets = [m for m in catom.neighbours.values() if m != parent] if out_ttl > 0 else []
         alive = catom.endpoint.transport.alive()
         own = [] if parent is None else [(catom.cell, catom.contacts, catom.broken)]
-        wave = _Wave(request_id, parent, frozenset(targets), {m for m in targets if m in alive}, own, done)
+        wave = _Wave(request_id, relay, parent, frozenset(targets), {m for m in targets if m in alive}, own, done)
         self._waves[origin] = wave
         for module in targets:
-            catom.endpoint.send(GatherRequest(origin, request_id, out_ttl, **catom.endpoint.envelope(module)))
+            catom.endpoint.send(GatherRequest(origin, request_id, out_ttl, relay, **catom.endpoint.envelope(module)))
         self._maybe_finish(origin, wave)
 
     def on_request(self, msg: GatherRequest) -> None:
@@ -126,29 +154,42 @@ class GatherRelay:
         wave = self._waves.get(msg.origin)
         if wave is not None and wave.request_id == msg.request_id:
             if msg.sender in wave.forwarded:
-                self._answered(msg.origin, wave, msg.sender, ())
+                self._answered(msg.origin, wave, msg.sender)
             else:
                 endpoint = self.catom.endpoint
                 endpoint.send(GatherReply(msg.origin, msg.request_id, (), **endpoint.envelope(msg.sender)))
         elif (wave is None or wave.request_id < msg.request_id) and msg.origin != self.catom.node_id:
-            self._join(msg.origin, msg.request_id, msg.sender, msg.ttl)
+            self._join(msg.origin, msg.request_id, msg.relay, msg.sender, msg.ttl)
 
     def on_reply(self, msg: GatherReply) -> None:
         wave = self._waves.get(msg.origin)
         if wave is not None and wave.request_id == msg.request_id:
-            self._answered(msg.origin, wave, msg.sender, msg.records)
+            final = msg.total if msg.total or not msg.records else None
+            self._answered(msg.origin, wave, msg.sender, msg.records, final)
 
     def on_departed(self, node: int) -> None:
         """Never wait for a node that went away."""
         for origin, wave in list(self._waves.items()):
-            self._answered(origin, wave, node, ())
+            self._answered(origin, wave, node)
 
-    def _answered(self, origin: int, wave: _Wave, sender: int, records: tuple[Record, ...]) -> None:
+    def _answered(
+        self, origin: int, wave: _Wave, sender: int, records: tuple[Record, ...] = (), final: int | None = 0
+    ) -> None:
+        """``records`` from ``sender``; ``final``: how many it sent in all if this is its last reply (else None)."""
         if wave.finished or sender not in wave.awaiting:
             return
-        wave.awaiting.discard(sender)
-        wave.records.extend(records)
-        self._maybe_finish(origin, wave)
+        if wave.keeps:
+            wave.records.extend(records)
+        else:
+            for record in records:
+                self._send_up(origin, wave, (record,), 0)
+        wave.received[sender] += len(records)
+        if final is not None:
+            wave.expected[sender] = final
+        expected = wave.expected.get(sender)
+        if expected is not None and wave.received[sender] >= expected:
+            wave.awaiting.discard(sender)
+            self._maybe_finish(origin, wave)
 
     def _maybe_finish(self, origin: int, wave: _Wave) -> None:
         if wave.awaiting or wave.finished:
@@ -158,9 +199,13 @@ class GatherRelay:
         if wave.done is not None:
             wave.done(records)
         else:
-            assert wave.parent is not None
-            endpoint = self.catom.endpoint
-            endpoint.send(GatherReply(origin, wave.request_id, tuple(records), **endpoint.envelope(wave.parent)))
+            self._send_up(origin, wave, tuple(records), wave.sent + len(records))
+
+    def _send_up(self, origin: int, wave: _Wave, records: tuple[Record, ...], total: int) -> None:
+        assert wave.parent is not None
+        wave.sent += len(records)
+        endpoint = self.catom.endpoint
+        endpoint.send(GatherReply(origin, wave.request_id, records, total, **endpoint.envelope(wave.parent)))
 
 
 # --- the mobile side: pilots -----------------------------------------------------------------------
@@ -174,6 +219,7 @@ class PilotSettings:
     gather_radius: int | None = None  # hops a gather travels; None: the whole connected structure
     repair_radius: int = 1  # hops of local-repair's gather after a denial (1: the Catoms the mover touches)
     gather_timeout: float = GATHER_TIMEOUT_S
+    gather_replies: str = "aggregated"  # a name of GATHER_REPLIES
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -184,11 +230,13 @@ class PilotSettings:
                 raise ValueError(f"{name.replace('_', ' ')} must be in 1..{WHOLE_STRUCTURE - 1} hops, got {value}")
         if self.gather_timeout <= 0:
             raise ValueError("the gather timeout must be positive")
+        if self.gather_replies not in GATHER_REPLIES:
+            raise ValueError(f"gather replies must be one of {', '.join(GATHER_REPLIES)}, got {self.gather_replies!r}")
 
     def args(self) -> list[str]:
         """The same settings as options of ``python -m catomnav.modules.host``."""
         out = ["--method", self.method, "--repair-radius", str(self.repair_radius)]
-        out += ["--gather-timeout", str(self.gather_timeout)]
+        out += ["--gather-timeout", str(self.gather_timeout), "--gather-replies", self.gather_replies]
         return out if self.gather_radius is None else [*out, "--gather-radius", str(self.gather_radius)]
 
 
@@ -333,7 +381,9 @@ class GatherPilot(_Pilot):
         asked = [neighbour(catom.cell, d) for d in catom.neighbours]
         self._gathering = True
         self._deadline = catom.clock() + self.settings.gather_timeout
-        catom.relay.gather(WHOLE_STRUCTURE if radius is None else radius, lambda got: self._gathered(got, replace, asked))
+        ttl = WHOLE_STRUCTURE if radius is None else radius
+        relay = GATHER_REPLIES[self.settings.gather_replies]
+        catom.relay.gather(ttl, lambda got: self._gathered(got, replace, asked), relay)
 
     def _gathered(self, records: list[Record], replace: bool, asked: list[Cell]) -> None:
         if not self._gathering or self.outcome is not None:

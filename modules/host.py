@@ -22,7 +22,7 @@ from types import FrameType
 from ..messaging.zenoh_transport import DEFAULT_LEASE_MS
 from ..policies.numpy_policy import load_policy
 from .firmware import REPLY_TIMEOUT_S
-from .gather_navigator import GATHER_TIMEOUT_S, METHODS, OracleWorld, PilotSettings, pilot_factory
+from .gather_navigator import GATHER_REPLIES, GATHER_TIMEOUT_S, METHODS, OracleWorld, PilotSettings, pilot_factory
 from .runtime import EXIT_RUNTIME, parse_ids, serve
 
 ORPHAN_CHECK_S = 0.2
@@ -57,13 +57,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--gather-radius", type=int, help="hops a gather travels (default: the whole structure)")
     parser.add_argument("--repair-radius", type=int, default=1, help="hops of local-repair's gather after a denial")
     parser.add_argument("--gather-timeout", type=float, default=GATHER_TIMEOUT_S, help="seconds a gather may take")
+    parser.add_argument(
+        "--gather-replies", choices=GATHER_REPLIES, default="aggregated", help="how a gather's records travel back"
+    )
     parser.add_argument("--oracle", type=Path, help="the oracle's world (JSON of OracleWorld), for --method oracle")
     args = parser.parse_args(argv)
     signal.signal(signal.SIGTERM, _exit_on_signal)
     signal.signal(signal.SIGINT, _exit_on_signal)
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="watch-parent").start()
     policy = load_policy(args.policy)
-    settings = PilotSettings(args.method, args.gather_radius, args.repair_radius, args.gather_timeout)
+    settings = PilotSettings(args.method, args.gather_radius, args.repair_radius, args.gather_timeout, args.gather_replies)
     oracle = OracleWorld.from_json(json.loads(args.oracle.read_text())) if args.oracle else None
     code, report = serve(
         args.connect,

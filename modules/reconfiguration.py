@@ -694,7 +694,8 @@ class ReconfigurationCatom(Catom):
         cache: PlanCache,
         reply_timeout: float = REPLY_TIMEOUT_S,
     ) -> None:
-        super().__init__(transport, node_id, policy, clock, reply_timeout)  # type: ignore[arg-type]
+        # Catoms move all around it: a neighbour's answer is good for the round it was given in only.
+        super().__init__(transport, node_id, policy, clock, reply_timeout, remember_reports=False)  # type: ignore[arg-type]
         self.setup = setup
         self.sensing = sensing
         self.rules = motion_rules(setup.rule)

@@ -21,7 +21,7 @@ from ..console import (
     table,
 )
 from ..launch import TRANSPORTS, LaunchError
-from ..modules.gather_navigator import METHODS
+from ..modules.gather_navigator import GATHER_REPLIES, METHODS
 from ..policies.numpy_policy import PolicyFileError, load_policy
 from ..sim.observation import LayoutMismatchError
 from ..sim.scenarios import get_scenario
@@ -62,7 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         " module-to-module messages and bytes per navigation and message rounds (in memory). Several scenarios"
         " (--scenario paper-3mm,scaffold-2x2x2,scaffold-3x3x3) show how each method's cost grows with the scaffold."
         " Episodes whose goal cannot be reached once all their faults are present are counted apart. Over Zenoh,"
-        " rounds are not measured and the bytes of a gather depend on the order of arrival (its message count does not).",
+        " rounds are not measured and the bytes of a gather depend on the order of arrival (so does its message count"
+        " with --gather-replies per-record).",
     )
     p.add_argument(
         "--scenario",
@@ -81,8 +82,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--start",
         choices=STARTS,
         default="auto",
-        help="the scenario's start (fixed), random starts among its goals (goals), or auto: fixed for paper-3mm,"
-        " goals for generated scaffolds (default)",
+        help="the scenario's start (fixed), random starts among its goals (goals), a random one of the goals nearest"
+        " the goal (near: navigations of the same length on every size), or auto: fixed for paper-3mm, goals for"
+        " generated scaffolds (default)",
     )
     p.add_argument("--transport", choices=TRANSPORTS, default="memory", help="memory (default) or zenoh")
     p.add_argument(
@@ -93,6 +95,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-steps", type=int, default=50, help="motion attempts allowed per navigation (default: 50)")
     p.add_argument("--gather-radius", type=int, metavar="HOPS", help="hops a gather travels (default: the whole structure)")
     p.add_argument("--repair-radius", type=int, default=1, metavar="HOPS", help="local-repair's gather radius (default: 1)")
+    p.add_argument(
+        "--gather-replies",
+        choices=GATHER_REPLIES,
+        default="aggregated",
+        help="aggregated (default): one reply per link of the echo tree carries its whole subtree's answers;"
+        " per-record: every Catom's answer travels on its own, one message per hop (more messages, and over Zenoh"
+        " their count depends on the order of arrival)",
+    )
     p.add_argument("--timeout", type=float, default=120.0, metavar="S", help="seconds allowed per run (default: 120)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--plot", metavar="OUT.png", help="write messages and success against faults (and against scaffold size)")
@@ -121,6 +131,7 @@ def config_of(args: argparse.Namespace) -> CompareConfig:
             max_steps=args.max_steps,
             gather_radius=args.gather_radius,
             repair_radius=args.repair_radius,
+            gather_replies=args.gather_replies,
             timeout=args.timeout,
         )
 

@@ -9,6 +9,8 @@ from typing import Any
 import pytest
 
 from catomnav.cli import main
+from catomnav.compare import CompareConfig, compare_episodes
+from catomnav.sim.navigation_env import NavigationEnv
 
 ROW_KEYS = {"method", "faults", "success_rate", "mean_motions", "mean_messages", "mean_bytes", "mean_rounds"}
 GATHERS = ("gather-astar", "local-repair")
@@ -34,6 +36,19 @@ def test_json_rows_per_method_and_fault_level_and_a_plot(capsys: pytest.CaptureF
     assert by[("gather-astar", 0)]["mean_messages"] == 70.0, "paper-3mm has 35 contact links: 2 messages each"
     assert by[("gather-astar", 0)]["mean_motions"] == by[("oracle", 0)]["mean_motions"]
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_per_record_replies_cost_a_message_per_record_and_hop(capsys: pytest.CaptureFixture[str]) -> None:
+    """Every record travels on its own: on paper-3mm 41 requests (as aggregated) and, in memory, 155 replies (the
+    29 records' depths in the echo tree) instead of 29."""
+    argv = ["--faults", "0", "--episodes", "2", "--methods", "rl,gather-astar", "--json"]
+    _, aggregated, _ = compare(capsys, *argv)
+    code, per_record, _ = compare(capsys, *argv, "--gather-replies", "per-record")
+    assert code == 0 and isinstance(aggregated, dict) and isinstance(per_record, dict)
+    assert per_record["gather_replies"] == "per-record"
+    gather = [next(r for r in data["rows"] if r["method"] == "gather-astar") for data in (aggregated, per_record)]
+    assert gather[0]["mean_messages"] == 70.0 and gather[1]["mean_messages"] == 196.0
+    assert aggregated["rows"][0] == per_record["rows"][0], "the learned firmware does not gather"
 
 
 def test_several_scaffold_sizes_in_one_table(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -90,3 +105,14 @@ def test_bad_input_is_one_line_and_exit_2(capsys: pytest.CaptureFixture[str], ar
         code = exit.code  # type: ignore[assignment]
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "error" in err
+
+
+def test_near_starts_are_the_goals_nearest_each_goal() -> None:
+    """``--start near`` keeps navigations short on a large scaffold: every start is a goal at the least distance."""
+    config = CompareConfig(scenarios=("scaffold-3x3x3",), start="near", episodes=12)
+    env = NavigationEnv("scaffold-3x3x3", start=config.start_mode("scaffold-3x3x3"))
+    episodes, unreachable = compare_episodes(env, config, 0)
+    assert unreachable == 0 and len(episodes) == 12
+    for episode in episodes:
+        distances = [env.graph.distance(g, episode.goal) for g in env.goals if g != episode.goal]
+        assert env.graph.distance(episode.start, episode.goal) == min(d for d in distances if d is not None)

@@ -187,9 +187,9 @@ def test_record_lists_are_bounded() -> None:
     record = ((1, 2, 3), 1, 0)
     full = GatherReply(5, 6, (record,) * MAX_RECORDS, run=RUN, sender=1, receiver=2)
     assert decode(encode(full), run=RUN) == full
-    items = [PROTOCOL_VERSION, GatherReply.KIND, RUN, 1, 2, 5, 6, [record] * (MAX_RECORDS + 1)]
+    items = [PROTOCOL_VERSION, GatherReply.KIND, RUN, 1, 2, 5, 6, [record] * (MAX_RECORDS + 1), 0]
     assert reason_of(msgpack.packb(items)) is DropReason.TOO_LONG
-    items[-1] = [((1, 2, 3), 1)]
+    items[-2] = [((1, 2, 3), 1)]
     assert reason_of(msgpack.packb(items)) is DropReason.BAD_TYPE
 
 

@@ -30,12 +30,13 @@ from catomnav.messaging import (
     encode,
 )
 from catomnav.modules.firmware import Catom
+from catomnav.modules.report_memory import ReportMemory
 from catomnav.modules.runtime import Host, VirtualClock, format_ids, parse_ids, settle
 from catomnav.policies.numpy_policy import NumpyPolicy
 from catomnav.sim.fault_model import FaultModel
 from catomnav.sim.faults import DeadModule
-from catomnav.sim.lattice import neighbours
-from catomnav.sim.local_view import broken_mask, contacts_mask, view_in
+from catomnav.sim.lattice import direction_to, neighbours
+from catomnav.sim.local_view import LocalView, NeighbourReport, broken_mask, contacts_mask, view_in
 from catomnav.sim.navigation_env import NavigationEnv
 from catomnav.sim.scenarios import get_scenario
 from catomnav.sim.world_authority import WorldAuthority
@@ -88,16 +89,19 @@ def test_firmware_makes_the_same_episode_as_the_environment(make_policy: Callabl
     assert denials > 0, "no case exercised a denial"
 
 
-def test_the_local_view_from_replies_is_the_view_of_the_world(make_policy: Callable) -> None:
-    """At every cell of a run, what the mover built from its neighbours' replies equals view_in on the true world."""
+def views_of_a_run(policy: NumpyPolicy, remember: bool) -> tuple[list[tuple[LocalView, LocalView]], int]:
+    """(view built, view_in on the true world) at every decision of a paper-3mm run with a dead module, and the
+    number of queries the mover sent."""
     scenario = get_scenario("paper-3mm")
     world = scenario.world()
     world.set_faults([DeadModule(4)])
     transport = MemoryTransport("views")
     authority = WorldAuthority(transport, world, scenario.mover, scenario.goals[0], 25)
     clock = VirtualClock()
-    host = Host(transport, authority.live, make_policy(3), clock)
+    host = Host(transport, authority.live, policy, clock)
     mover = next(c for c in host.catoms if c.node_id == scenario.mover)
+    if not remember:
+        mover.memory = None
     views = []
     decide = mover._decide
 
@@ -113,8 +117,22 @@ def test_the_local_view_from_replies_is_the_view_of_the_world(make_policy: Calla
     authority.start()
     settle(transport, host, clock)
     assert authority.finished and views
-    for built, truth in views:
+    return views, transport.counter.snapshot()["by_kind"].get("NeighbourQuery", 0)
+
+
+def test_the_local_view_from_replies_is_the_view_of_the_world(make_policy: Callable) -> None:
+    """At every cell of a run, what the mover built from its neighbours' replies equals view_in on the true world."""
+    for built, truth in views_of_a_run(make_policy(3), remember=False)[0]:
         assert built == truth
+
+
+def test_remembered_answers_give_the_views_of_fresh_queries_with_fewer_queries(make_policy: Callable) -> None:
+    """A mover that asks only the Catoms it has not heard from builds, at every cell, the view of the true world."""
+    remembered, asked = views_of_a_run(make_policy(3), remember=True)
+    fresh, asked_fresh = views_of_a_run(make_policy(3), remember=False)
+    assert [b for b, _ in remembered] == [b for b, _ in fresh]
+    assert all(built == truth for built, truth in remembered)
+    assert len(remembered) > 3 and asked < asked_fresh
 
 
 def started(policy: NumpyPolicy) -> tuple[MemoryTransport, WorldAuthority, Host, VirtualClock]:
@@ -300,3 +318,18 @@ def test_any_sequence_of_valid_messages_never_crashes_a_catom(make_policy: Calla
         settle(transport, host, clock)
     while mover.poll() is not None:
         pass
+
+
+def test_a_remembered_answer_moves_the_askers_contact_to_where_it_is_now() -> None:
+    """Catom 7 at (2,1,0) answered a Catom at (1,1,1); from (2,1,1) the answer shows the contact there, not at (1,1,1)."""
+    memory = ReportMemory()
+    pivot, before, after = (2, 1, 0), (1, 1, 1), (2, 1, 1)
+    d_before, d_after = direction_to(pivot, before), direction_to(pivot, after)
+    assert d_before is not None and d_after is not None
+    memory.remember(7, pivot, before, NeighbourReport(1 << d_before | 1, 0b10))
+    towards = direction_to(after, pivot)
+    assert towards is not None
+    assert memory.recall(after, {towards: 7}) == {towards: NeighbourReport(1 << d_after | 1, 0b10)}
+    assert memory.recall(after, {towards: 8}) == {}, "another module behind that connector: not the one that answered"
+    memory.forget(7)
+    assert memory.recall(after, {towards: 7}) == {} and len(memory) == 0

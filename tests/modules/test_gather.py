@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from catomnav.launch import Episode, LaunchConfig, Launcher, LaunchResult
-from catomnav.messaging import MemoryTransport
+from catomnav.messaging import MemoryTransport, Relay
 from catomnav.modules.firmware import Catom
 from catomnav.modules.gather_navigator import WHOLE_STRUCTURE, OracleWorld, PilotSettings, pilot_factory
 from catomnav.modules.runtime import Host, VirtualClock, settle
@@ -69,45 +69,56 @@ def module_traffic(result: LaunchResult) -> dict[str, int]:
 def test_counts_by_hand_in_a_tiny_world() -> None:
     """Messages and rounds of each method, counted by hand.
 
-    rl: it asks every Catom it touches at each cell before the goal: 1 at START, 2 at (1,1,1), 2 at (2,1,1);
-    5 queries, 5 replies. Rounds: START; then per cell query, reply, request, the world's answers: 1 + 3 * 4 + 1
-    (the STOP) = 14.
+    rl: at each cell before the goal it asks the Catoms it touches and has not heard from: 1 at START, 2 at
+    (1,1,1) (1 it heard at START), 3 at (2,1,1) (2 it heard); 3 queries, 3 replies. Rounds: START; then per cell
+    query, reply, request, the world's answers: 1 + 3 * 4 + 1 (the STOP) = 14.
     gather-astar and local-repair: the contacts form a path 5-1-2-3-4 (4 links, no cycle), so one gather is
-    one request and one reply per link, 8 messages; rounds: START, 4 requests down, 4 replies up, then per
+    one request per link, and per record one reply per hop: 1 + 2 + 3 + 4 = 10 (aggregated: one reply per
+    link, 4); rounds: START, 4 requests down, 4 replies up (a relay passes a record on as it comes), then per
     motion request and answer, 1 + 8 + 3 * 2 + 1 = 16.
     oracle: no module traffic; 1 + 3 * 2 + 1 = 8 rounds.
     """
     expected = {
-        "rl": ({"NeighbourQuery": 5, "NeighbourReply": 5}, 14),
-        "gather-astar": ({"GatherRequest": 4, "GatherReply": 4}, 16),
-        "local-repair": ({"GatherRequest": 4, "GatherReply": 4}, 16),
-        "oracle": ({}, 8),
+        ("rl", "per-record"): ({"NeighbourQuery": 3, "NeighbourReply": 3}, 14),
+        ("gather-astar", "per-record"): ({"GatherRequest": 4, "GatherReply": 10}, 16),
+        ("gather-astar", "aggregated"): ({"GatherRequest": 4, "GatherReply": 4}, 16),
+        ("local-repair", "per-record"): ({"GatherRequest": 4, "GatherReply": 10}, 16),
+        ("local-repair", "aggregated"): ({"GatherRequest": 4, "GatherReply": 4}, 16),
+        ("oracle", "per-record"): ({}, 8),
     }
-    for method, (traffic, rounds) in expected.items():
-        result, _ = tiny_run(method)
+    for (method, replies), (traffic, rounds) in expected.items():
+        result, _ = tiny_run(method, gather_replies=replies)
         assert result.success and result.path == PATH, method
-        assert module_traffic(result) == traffic and result.rounds == rounds, method
+        assert module_traffic(result) == traffic and result.rounds == rounds, (method, replies)
         assert result.messages["module_to_module"] == sum(traffic.values())
         assert result.messages["by_kind"]["MotionRequest"] == 3 and result.reason == "goal"
 
 
-def test_counts_by_hand_when_a_fault_appears_on_the_way() -> None:
+@pytest.mark.parametrize(
+    ("replies", "full", "repair", "repair_2"),
+    [("per-record", (10, 16), (6, 12), 26), ("aggregated", (10, 8), (6, 6), 18)],
+)
+def test_counts_by_hand_when_a_fault_appears_on_the_way(
+    replies: str, full: tuple[int, int], repair: tuple[int, int], repair_2: int
+) -> None:
     """LAST breaks after two motions, so the planned third motion is denied at (2,1,1), where the mover touches 2 and 3.
 
-    gather-astar gathers everything again over the links 5-2, 5-3, 1-2, 2-3, 3-4, two messages each: 6 requests
-    (5>2, 5>3, 2>1, 2>3, 3>2, 3>4; the crossing 2>3 and 3>2 answer each other) and 4 replies (1>2, 4>3, 2>5, 3>5),
-    18 messages in all. local-repair asks only the two Catoms it touches (radius 1: they do not forward), 2
-    requests and 2 replies, 12 in all. Both then know the broken connector and detour as the oracle does, which
-    knew it at once (no denial, no message).
+    The first gather costs 4 requests and 10 replies (4 aggregated), as in the fault-free run. gather-astar then
+    gathers everything again over the links 5-2, 5-3, 1-2, 2-3, 3-4: 6 requests (5>2, 5>3, 2>1, 2>3, 3>2, 3>4;
+    the crossing 2>3 and 3>2 answer each other) and, per record, 6 replies (2 and 3 one hop each, 1 and 4 two
+    hops each; aggregated 4: 1>2, 4>3, 2>5, 3>5). local-repair asks only the two Catoms it touches (radius 1:
+    they do not forward), 2 requests and 2 replies. Both then know the broken connector and detour as the oracle
+    does, which knew it at once (no denial, no message).
     """
     oracle, _ = tiny_run("oracle", appearing=((2, LAST),))
     assert oracle.success and oracle.denied == {} and oracle.path[:3] == PATH[:3] and oracle.motions > 3
-    for method, traffic in (("gather-astar", (10, 8)), ("local-repair", (6, 6))):
-        result, _ = tiny_run(method, appearing=((2, LAST),))
+    for method, traffic in (("gather-astar", full), ("local-repair", repair)):
+        result, _ = tiny_run(method, appearing=((2, LAST),), gather_replies=replies)
         assert result.success and result.denied == {"FAULT": 1}, method
         assert result.path == oracle.path and result.steps == oracle.steps + 1
         assert module_traffic(result) == {"GatherRequest": traffic[0], "GatherReply": traffic[1]}, method
-    assert tiny_run("local-repair", appearing=((2, LAST),), repair_radius=2)[0].messages["module_to_module"] == 18
+    wider, _ = tiny_run("local-repair", appearing=((2, LAST),), repair_radius=2, gather_replies=replies)
+    assert wider.messages["module_to_module"] == repair_2
 
 
 def test_a_fault_present_at_the_start_is_planned_around_from_the_gathered_records() -> None:
@@ -202,21 +213,27 @@ def deliver_shuffled(transport: MemoryTransport, rng: np.random.Generator) -> No
             endpoint.deliver(data)  # type: ignore[attr-defined]
 
 
-def gather_from(host: Host, origin: int, ttl: int, deliver: Callable[[], None]) -> tuple[list, dict[str, int]]:
+def gather_from(
+    host: Host, origin: int, ttl: int, deliver: Callable[[], None], relay: Relay = Relay.AGGREGATED
+) -> tuple[list, dict[str, int]]:
     transport = host.transport
     before = dict(transport.counter.snapshot()["by_kind"])
     got: list = []
-    next(c for c in host.catoms if c.node_id == origin).relay.gather(ttl, got.append)
+    next(c for c in host.catoms if c.node_id == origin).relay.gather(ttl, got.append, relay)
     deliver()
     after = transport.counter.snapshot()["by_kind"]
     assert len(got) == 1, "the gather did not complete"
     return got[0], {k: after.get(k, 0) - before.get(k, 0) for k in ("GatherRequest", "GatherReply")}
 
 
+@pytest.mark.parametrize("relay", list(Relay))
 @pytest.mark.parametrize("faults", [(), (DeadModule(12), ConnectorFault(2, 4))])
-def test_a_gather_costs_two_messages_per_live_link_in_any_order(make_policy: Callable, faults: tuple[Fault, ...]) -> None:
-    """Whatever the order of arrival: 2 messages per link between running Catoms, 1 per link into a silent one, and
-    every running Catom's true record."""
+def test_a_gather_brings_every_record_at_a_known_cost_in_any_order(
+    make_policy: Callable, faults: tuple[Fault, ...], relay: Relay
+) -> None:
+    """Whatever the order of arrival, every running Catom's true record arrives once. Requests: every Catom sends
+    one to each module it touches but its parent. Aggregated: 2 messages per link between running Catoms, 1 per
+    link into a silent one. Per record: one reply per record and hop, at least one per record."""
     for seed in range(6):
         transport, world, host = static_catoms(make_policy(0), faults)
         running = {c.node_id for c in host.catoms}
@@ -225,8 +242,12 @@ def test_a_gather_costs_two_messages_per_live_link_in_any_order(make_policy: Cal
         into_silent = sum(1 for a, b in links if a in running and b not in running)
         origin = min(running)
         rng = np.random.default_rng(seed)
-        records, counts = gather_from(host, origin, WHOLE_STRUCTURE, partial(deliver_shuffled, transport, rng))
-        assert sum(counts.values()) == 2 * live + into_silent, seed
+        records, counts = gather_from(host, origin, WHOLE_STRUCTURE, partial(deliver_shuffled, transport, rng), relay)
+        assert counts["GatherRequest"] == 2 * live + into_silent - (len(running) - 1), seed
+        if relay is Relay.AGGREGATED:
+            assert counts["GatherReply"] == len(running) - 1, seed
+        else:
+            assert counts["GatherReply"] > len(running) - 1, seed
         truth = {
             (
                 world.cell_of(m),
