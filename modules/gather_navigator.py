@@ -18,7 +18,7 @@ Every Catom runs a :class:`GatherRelay` (the static side of the protocol, next t
 
 The gather is an echo wave (Segall's propagation of information with feedback), over the contacts:
 
-1. the origin sends ``GatherRequest(origin, id, ttl)`` to every module it touches;
+1. the origin sends ``GatherRequest(origin, id, ttl, relay)`` to every module it touches;
 2. a Catom that gets a request of a gather it has not joined joins it: the sender becomes its parent;
    if ``ttl > 1`` it forwards the request with ``ttl - 1`` to every module it touches but its parent,
    and waits for an answer from each of them that runs (the transport says who is alive; a dead
