@@ -49,37 +49,35 @@ def ratios(rows: list[dict[str, Any]]) -> dict[int, dict[str, Any]]:
 
 
 def main() -> None:
-    studies: dict[str, dict[str, Any]] = {}
+    paper: dict[tuple[str, str], dict[str, Any]] = {}  # by (gather replies, when the faults come)
+    sizes: dict[str, dict[str, Any]] = {}  # by start mode
     walls: dict[str, float] = {}
     for replies in ("per-record", "aggregated"):
-        for label, mid in (("at start", 0.0), ("on the way", 1.0)):
-            key = f"{replies}, {label}"
+        for when, mid in (("at start", 0.0), ("on the way", 1.0)):
             config = CompareConfig(episodes=PAPER_EPISODES, mid_episode=mid, gather_replies=replies)
-            studies[key], walls[key] = timed(config)
+            paper[(replies, when)], walls[f"{replies}, {when}"] = timed(config)
     for start in ("near", "goals"):
         config = CompareConfig(
             SIZES, (0, 1), methods=SIZE_METHODS, episodes=SIZE_EPISODES, start=start, max_steps=SIZE_MAX_STEPS
         )
-        studies[f"sizes, {start}"], walls[f"sizes, {start}"] = timed(config)
+        sizes[start], walls[f"sizes, {start}"] = timed(config)
     title = "paper-3mm, connector faults on the path, gather"
-    plot_compare(studies["per-record, at start"]["rows"], RESULTS / "compare_paper.png", title=f"{title} per record")
+    plot_compare(paper[("per-record", "at start")]["rows"], RESULTS / "compare_paper.png", title=f"{title} per record")
     aggregated = RESULTS / "compare_paper_aggregated.png"
-    plot_compare(studies["aggregated, at start"]["rows"], aggregated, title=f"{title} aggregated")
-    plot_compare(studies["sizes, near"]["rows"], RESULTS / "compare_sizes.png", title="navigations between nearest goals")
+    plot_compare(paper[("aggregated", "at start")]["rows"], aggregated, title=f"{title} aggregated")
+    plot_compare(sizes["near"]["rows"], RESULTS / "compare_sizes.png", title="navigations between nearest goals")
     rows = []
-    for key, data in studies.items():
-        if key.startswith("sizes"):
-            continue
+    for (replies, when), data in paper.items():
         for faults, r in ratios(data["rows"]).items():
             rows.append(
                 (
-                    f"paper-3mm, {faults} fault(s) {key.split(', ')[1]}: gather-astar ({key.split(', ')[0]}) / rl messages",
+                    f"paper-3mm, {faults} fault(s) {when}: gather-astar ({replies}) / rl messages",
                     f"{r['ratio']:.2f}",
                     f">= 10 (success rl {r['rl_success']:.1%}, gather {r['gather_success']:.1%})",
                 )
             )
-    for start in ("near", "goals"):
-        for r in studies[f"sizes, {start}"]["rows"]:
+    for start, data in sizes.items():
+        for r in data["rows"]:
             if r["faults"] == 0:
                 rows.append(
                     (
@@ -88,9 +86,10 @@ def main() -> None:
                         f"success {r['success_rate']:.0%}",
                     )
                 )
-    paper = [key for key in walls if not key.startswith("sizes")]
-    runs = len(paper) * PAPER_EPISODES * 4 * 4
-    per_run_ms = 1000 * sum(walls[k] for k in paper) / runs
+    paper_s = sum(walls[f"{replies}, {when}"] for replies, when in paper)
+    per_run_ms = 1000 * paper_s / (len(paper) * PAPER_EPISODES * 4 * 4)
     rows.append(("paper-3mm: wall ms per run (memory, all methods)", f"{per_run_ms:.1f}", "report"))
     rows.append(("sizes studies: wall s", f"{walls['sizes, near'] + walls['sizes, goals']:.0f}", "report"))
+    studies = {f"{replies}, {when}": data for (replies, when), data in paper.items()}
+    studies |= {f"sizes, {start}": data for start, data in sizes.items()}
     report("compare", rows, {"studies": studies, "wall_s": walls})

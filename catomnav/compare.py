@@ -114,7 +114,8 @@ def nearest_start(env: NavigationEnv, goal: Cell, rng: np.random.Generator) -> C
     reachable = {g: d for g, d in distances.items() if d is not None}
     if not reachable:
         return env.scenario.start
-    nearest = sorted(g for g, d in reachable.items() if d == min(reachable.values()))
+    least = min(reachable.values())
+    nearest = sorted(g for g, d in reachable.items() if d == least)
     return nearest[int(rng.integers(len(nearest)))]
 
 
