@@ -879,11 +879,15 @@ class ReconfigurationCatom(Catom):
         return best
 
     def _decide(self, view: LocalView) -> None:
-        """The policy picks among the motions its view offers, masked to those after which the goal stays reachable.
+        """The policy picks among the motions its view offers, masked to those that bring it closer to the goal.
 
-        A rotation is not always reversible: unmasked, a policy that has only seen a small scaffold
-        can take a Catom into a pocket with no way on, where not even A* could help any more. The
-        entry it left is read as taken (the next Catom of the unit arrives there), as A* reads it.
+        A rotation is not always reversible, and here the others keep moving: unmasked, a policy
+        that has only seen a small scaffold can take a Catom into a pocket with no way on, and even a
+        detour that keeps the goal reachable can end in one once the unit's next Catoms take their
+        cells around it (seen on ltoc: the last Catom of a hop walled in beside the MM being built,
+        the builder waiting for it). So the policy chooses among the motions on a shortest way, on
+        the sensed occupancy. The entry it left is read as taken (the next Catom of the unit
+        arrives there), as A* reads it.
         """
         leg, navigator = self.leg, self.navigator
         if leg is not None and navigator is not None and self.cell is not None:
@@ -894,6 +898,7 @@ class ReconfigurationCatom(Catom):
                 states.set(filled, OCCUPIED)
             no_pivot = frozenset() if leg.refill is None else frozenset({leg.refill})
             try:
+                now = cached_reach(states, self.rules, self.cell, leg.region, no_pivot=no_pivot).get(leg.goal, math.inf)
                 navigator.allowed = {
                     m.target
                     for m in view.believed_motions(self.rules)
@@ -901,7 +906,8 @@ class ReconfigurationCatom(Catom):
                     and m.target != filled
                     and (
                         m.target == leg.goal
-                        or leg.goal in cached_reach(states, self.rules, m.target, leg.region, no_pivot=no_pivot)
+                        or cached_reach(states, self.rules, m.target, leg.region, no_pivot=no_pivot).get(leg.goal, math.inf)
+                        < now
                     )
                 }
             finally:
@@ -987,6 +993,7 @@ class ReconfigurationCatom(Catom):
                 leg.cleared = True
                 self._tell_leader(step_code(a, b, slot + CLEAR, flags))
         if leg.policy and self.navigator is not None:
+            self.moving = True  # the navigator's next decision is under way: ``_go`` must not make another
             super().on_motion_done(msg)  # the navigator moves on, or stops (``_stop``) at its goal or budget
             return
         if leg.path and len(leg.path) > 1 and leg.path[1] == msg.cell:

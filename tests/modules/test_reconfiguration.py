@@ -128,6 +128,20 @@ def test_the_learned_policy_drives_legs_and_a_star_finishes_those_it_fails():
     assert result.messages["by_kind"].get("NeighbourQuery", 0) > 0  # the policy sees only its own local view
 
 
+def test_a_policy_decision_sends_one_motion_request():
+    # a second request for the same decision would be refused: the Catom is already in the target cell
+    result = run_reconfiguration(ReconfigureConfig(scenario="move-one-step", method="rl"))
+    assert result.success and "TARGET_OCCUPIED" not in result.denials
+    kinds = result.messages["by_kind"]
+    assert kinds["MotionRequest"] == kinds["MotionDone"] + kinds.get("MotionDeny", 0)
+
+
+def test_policy_legs_keep_to_shortest_ways_so_they_make_as_many_motions_as_a_star():
+    astar, rl = (run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", method=m)) for m in ("astar", "rl"))
+    assert astar.success and rl.success and rl.policy_legs > 0
+    assert rl.motions == astar.motions
+
+
 def test_a_run_with_faults_reports_them(capsys):
     result = run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", faults=2, seed=1))
     assert len(result.faults) == 2 and result.collisions == 0 and result.connected
