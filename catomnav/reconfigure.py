@@ -1,12 +1,17 @@
 """A meta-module reconfiguration run: the plan, the firmware on every Catom, the world, in rounds.
 
-One round is the original code's time unit: every Catom performs at most one rotation, and the
-messages sent during a round are delivered at the start of the next. A round goes:
+One round is the original code's time unit: every Catom performs at most one rotation. A message
+takes far less time than a rotation, so the messages Catoms send each other during a round are
+answered within it (up to ``MESSAGE_HOPS`` hops: a query and its replies, a report to the leader
+and its next order, a light request and its grant); the world's answers to the round's motions
+come at the start of the next. A round goes:
 
 1. deliver every message sent in the previous round (the world's answers included);
 2. every Catom that got messages, or has something under way, handles them and acts
    (``ReconfigurationCatom.on_round``) -- the motion requests it sends are for this round;
-3. the world carries out the round's motions together (``RoundAuthority.end_round``).
+3. deliver what the Catoms sent each other meanwhile, and let those that got something act on
+   it, until nothing is left (or ``MESSAGE_HOPS`` times);
+4. the world carries out the round's motions together (``RoundAuthority.end_round``).
 
 The plan is G3's two-stage max-flow (``planner.maxflow.plan_two_stage``); the firmware carries it
 out (``modules.reconfiguration``). When no Catom has moved for ``stall_rounds`` rounds while units
@@ -46,6 +51,7 @@ from .sim.world_authority import RoundAuthority, is_connected
 TRANSPORTS = ("memory", "zenoh")
 FAULT_KINDS = ("connector", "module", "cell")
 STALL_ROUNDS = 150
+MESSAGE_HOPS = 8  # a round's module-to-module messages are answered within it, up to this many hops deep
 PROGRESS_EVERY = 10  # rounds
 
 RoundProgress = Callable[[int, int, int], None]  # (rounds so far, units moved, units in all)
@@ -300,6 +306,12 @@ class Reconfiguration:
             for catom in catoms:
                 if catom.inbox or catom.busy:
                     catom.on_round()
+            for _ in range(MESSAGE_HOPS):
+                if not delivery.deliver_modules():
+                    break
+                for catom in catoms:
+                    if catom.inbox:
+                        catom.on_round()
             delivery.deliver_world()
             if authority.end_round():
                 sensing.version += 1
