@@ -21,8 +21,9 @@ to. The distributed half runs in three roles, one :class:`ReconfigurationCatom` 
 
 Sensing: a Catom planning with A* (a leader, or a unit Catom on an ``astar`` leg) reads the current
 occupancy of the cells around its hop from the :class:`Sensing` it is given, as the A* baselines
-do; faults it learns only from the world's denials. Messages are handled once per round, sorted
-by sender, so a run gives the same result whatever order a transport delivers a round's messages in.
+do; faults it learns only from the world's denials. Messages are handled in batches (what reached
+a Catom at the start of a round, then each wave of answers within it), sorted by sender, so a run
+gives the same result whatever order a transport delivers a batch in.
 """
 
 from __future__ import annotations
@@ -678,9 +679,10 @@ class _Leg:
 class ReconfigurationCatom(Catom):
     """One Catom of a reconfiguration run: keeper, leader and unit member as its setup says.
 
-    The harness calls ``on_round`` once per round, after delivering the round's messages (which
-    ``on_message`` only queues); the Catom handles them sorted by sender, then acts: a unit Catom
-    with a leg asks the world for its next rotation.
+    The harness calls ``on_round`` at the start of each round and again whenever messages reach it
+    during the round (``on_message`` only queues them); the Catom handles them sorted by sender,
+    then acts: a unit Catom with a leg asks the world for its next rotation (one per round: it
+    waits for the world's answer, which comes at the next).
     """
 
     def __init__(

@@ -19,7 +19,8 @@ from ..sim.reconfiguration_scenarios import reconfiguration_names
 DESCRIPTION = """Plan a reconfiguration with the two-stage max-flow over meta-modules (G3 of the RePoSt/ASAPs code),
 then carry it out: every Catom runs its firmware, units of 10 Catoms stream from MM to MM under the MM traffic light,
 each rotation guarded against the others, and the last MM of each stream builds the new MM. Time is counted in rounds
-(every Catom performs at most one rotation per round; messages of a round are read in the next).
+(every Catom performs at most one rotation per round; the Catoms' messages to each other are answered within the
+round, the world's answers to the round's motions come at the next).
 MM sets: a built-in scenario name (its initial resp. target set) or a JSON file
 {"first_seed": [x,y,z], "grid": [X,Y,Z], "mms": [[X,Y,Z], [X,Y,Z,filled], ...]} (first_seed and grid optional)."""
 

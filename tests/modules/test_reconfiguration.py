@@ -136,10 +136,21 @@ def test_a_policy_decision_sends_one_motion_request():
     assert kinds["MotionRequest"] == kinds["MotionDone"] + kinds.get("MotionDeny", 0)
 
 
-def test_policy_legs_keep_to_shortest_ways_so_they_make_as_many_motions_as_a_star():
-    astar, rl = (run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", method=m)) for m in ("astar", "rl"))
+@pytest.fixture(scope="module")
+def tower_to_row_by_method():
+    return {m: run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", method=m)) for m in ("astar", "rl")}
+
+
+def test_policy_legs_keep_to_shortest_ways_so_they_make_as_many_motions_as_a_star(tower_to_row_by_method):
+    astar, rl = tower_to_row_by_method["astar"], tower_to_row_by_method["rl"]
     assert astar.success and rl.success and rl.policy_legs > 0
     assert rl.motions == astar.motions
+
+
+def test_a_policy_catom_hears_its_neighbours_within_the_round_so_it_moves_every_round(tower_to_row_by_method):
+    astar, rl = tower_to_row_by_method["astar"], tower_to_row_by_method["rl"]
+    assert rl.messages["by_kind"]["NeighbourQuery"] > rl.motions // 2  # it does ask before its motions
+    assert rl.time_steps == astar.time_steps
 
 
 def test_a_run_with_faults_reports_them(capsys):
