@@ -667,7 +667,7 @@ class _Leg:
     region: frozenset[Cell]
     refill: Cell | None = None  # the entry left behind, where the next Catom of the unit will arrive
     cleared: bool = True  # told the leader it is clear of the entry (or need not)
-    blocked: set[tuple[Cell, Cell]] = field(default_factory=set)  # motions the world refused (rules or a fault)
+    blocked: set[tuple[Cell, Cell]] = field(default_factory=set)  # motions a broken connector forbids (the world said so)
     path: list[Cell] | None = None
     tried: int = -1  # sensing version of the last failed path search
     policy: bool = False  # the policy drives this leg (until it fails)
@@ -1008,9 +1008,12 @@ class ReconfigurationCatom(Catom):
         if msg.sender != WORLD_ID or msg.seq != self._seq or leg is None or self.cell is None or self._requested is None:
             return
         self.moving = False
+        if msg.reason is DenyReason.FAULT:
+            leg.blocked.add((self.cell, self._requested))  # a broken connector stays broken
         if msg.reason in (DenyReason.FAULT, DenyReason.RULES, DenyReason.BAD_PIVOT):
-            leg.blocked.add((self.cell, self._requested))
             leg.path = None
             if self.navigator is not None:
                 self.navigator.refused(self._requested)
-        # otherwise (BUSY, DISCONNECTS, TARGET_OCCUPIED) another Catom is in the way for now: try again next round
+        # The world carries out a round's motions one after the other, so a motion the rules refuse may only have
+        # been closed by another one of the same round: A* plans again on the occupancy of the next round, which
+        # is what the world judged. BUSY, DISCONNECTS, TARGET_OCCUPIED: another Catom is in the way for now.
