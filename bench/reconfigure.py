@@ -14,12 +14,16 @@ SCENARIOS = ("move-one-step", "tower-to-row", "ltoc1")
 def summary(result: ReconfigureResult) -> dict[str, Any]:
     return {
         "success": result.success,
+        "units_moved": result.units_moved,
         "units": result.units,
         "catoms": result.catoms,
         "time_steps": result.time_steps,
         "motions": result.motions,
         "messages": result.messages["total"],
         "module_to_module": result.messages["module_to_module"],
+        "collisions": result.collisions,
+        "connected": result.connected,
+        "faults": result.faults,
         "wall_s": result.wall_s,
         "rounds_per_s": result.time_steps / result.wall_s,
     }

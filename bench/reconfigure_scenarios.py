@@ -14,6 +14,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 from common import report
+from reconfigure import summary
 
 from catomnav.reconfigure import ReconfigureConfig, run_reconfiguration
 from catomnav.sim.reconfiguration_scenarios import reconfiguration_names
@@ -33,21 +34,7 @@ Job = tuple[str, str, int, str]  # scenario, method, faults, fault kind
 
 
 def run(name: str, method: str, faults: int = 0, kind: str = "connector") -> dict[str, Any]:
-    result = run_reconfiguration(ReconfigureConfig(scenario=name, method=method, faults=faults, kind=kind))
-    return {
-        "success": result.success,
-        "units_moved": result.units_moved,
-        "units": result.units,
-        "catoms": result.catoms,
-        "time_steps": result.time_steps,
-        "motions": result.motions,
-        "messages": result.messages["total"],
-        "module_to_module": result.messages["module_to_module"],
-        "collisions": result.collisions,
-        "connected": result.connected,
-        "faults": result.faults,
-        "wall_s": result.wall_s,
-    }
+    return summary(run_reconfiguration(ReconfigureConfig(scenario=name, method=method, faults=faults, kind=kind)))
 
 
 def run_all(jobs: list[Job]) -> dict[Job, dict[str, Any]]:
