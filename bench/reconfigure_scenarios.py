@@ -20,7 +20,7 @@ from catomnav.reconfigure import ReconfigureConfig, run_reconfiguration
 from catomnav.sim.reconfiguration_scenarios import reconfiguration_names
 
 METHODS = ("astar", "rl")
-ANCHORS = {  # best original run: rounds, rotations, messages
+ANCHORS = {  # the best original runs: rounds, rotations, messages (humanoid: fewest of the distributed generations)
     "ltoc": (810, 7254, 74928),
     "humanoid": (1575, None, 167884),
 }
