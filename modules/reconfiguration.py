@@ -55,7 +55,7 @@ from ..planner.build_order import Check, Lookahead, PlanCache, StreamPlan, Strea
 from ..planner.maxflow import MoveKind, ReconfigurationPlan, UnitMove, keeps_connected, mm_neighbours
 from ..planner.traffic_light import LightCoordinator, WaitLink
 from ..sim.faults import NO_FAULTS
-from ..sim.lattice import Cell, world_position
+from ..sim.lattice import Cell, neighbours, second_ring, world_position
 from ..sim.local_view import LocalView
 from ..sim.motion_rules import DEFAULT_RULE, EMPTY, OCCUPIED, motion_rules
 from ..sim.scaffold import MM_DIRECTIONS, MMCoord, Scaffold, Tiling
@@ -671,7 +671,7 @@ class _Leg:
     path: list[Cell] | None = None
     tried: int = -1  # sensing version of the last failed path search
     policy: bool = False  # the policy drives this leg (until it fails)
-    trail: list[Cell] = field(default_factory=list)  # cells left behind on this leg
+    trail: list[Cell] = field(default_factory=list)  # cells of this leg so far, the current one last
     stuck: int = 0  # rounds in a row without a way
     pause: int = 0  # rounds to stay put after giving way
 
@@ -816,7 +816,7 @@ class ReconfigurationCatom(Catom):
         task = self.setup.task(self.unit, a, b, flags)
         at_entry = task.entry is not None and self.cell == task.entry and slot < task.count
         followed = at_entry and slot < task.count - 1
-        self.leg = _Leg(step, goal, task.region, task.entry if followed else None, cleared=not at_entry)
+        self.leg = _Leg(step, goal, task.region, task.entry if followed else None, cleared=not at_entry, trail=[self.cell])
         if self.cell == goal:
             self._arrive()
         elif self.setup.method == "rl" and self.policy is not None:
@@ -851,28 +851,31 @@ class ReconfigurationCatom(Catom):
             self._request(found.target, found.pivot)
 
     def _give_way(self, leg: _Leg) -> Motion | None:
-        """Stuck next to a Catom of an earlier unit (which has the way): step back, and keep still for a while.
+        """Stuck near a Catom of an earlier unit (which has the way): step back, and keep still for a while.
 
-        Two units' Catoms can block each other across the border of their MMs; the later unit's
-        yields first, so such a standoff has a way out. Stuck three times as long, a Catom gives
-        way to any unit's Catom it touches (the other may have no motion left). Back along its own
-        trail if it can, else to the free cell farthest from the Catoms it gives way to.
+        Two units' Catoms can block each other across the border of their MMs, touching or facing
+        each other across a square face (a motion's blocking cells reach that far); the later
+        unit's yields first, so such a standoff has a way out. Stuck three times as long, a Catom
+        gives way to any unit's Catom near it (the other may have no motion left). Back along its
+        own trail if it can, else to the free cell farthest from the Catoms it gives way to; never
+        into a cell where it would have no motion at all (seen on humanoid: two Catoms stepping
+        aside at once walled each other in).
         """
         assert self.cell is not None and self.unit is not None
-        unit_of = self.setup.unit_of
+        unit_of, world = self.setup.unit_of, self.sensing.world
         patient = leg.stuck >= 3 * YIELD_AFTER
-        ahead = [m for m in self.neighbours.values() if m in unit_of and (patient or unit_of[m] < self.unit)]
+        near = (world.module_at(c) for c in (*neighbours(self.cell), *second_ring(self.cell)))
+        ahead = [m for m in near if m is not None and m in unit_of and (patient or unit_of[m] < self.unit)]
         if not ahead:
             return None
-        world = self.sensing.world
         moves = [
             m
             for m in feasible_motions(world.states, self.rules, self.node_id, self.cell, NO_FAULTS)
-            if m.target in leg.region and (self.cell, m.target) not in leg.blocked
+            if m.target in leg.region and (self.cell, m.target) not in leg.blocked and self._onward(m.target)
         ]
         if not moves:
             return None
-        back = leg.trail[-1] if leg.trail else None
+        back = leg.trail[-2] if len(leg.trail) > 1 else None
         others = [world.cell_of(m) for m in ahead]
         best = max(moves, key=lambda m: (m.target == back, min(math.dist(m.target, c) for c in others)))
         leg.stuck = 0
@@ -962,15 +965,17 @@ class ReconfigurationCatom(Catom):
         """
         if path[0] != self.cell or not any(m.target == path[1] for m in motions):
             return False
-        if len(path) < 3:
-            return True
+        return len(path) < 3 or any(m.target == path[2] for m in self._onward(path[1]))
+
+    def _onward(self, cell: Cell) -> list[Motion]:
+        """The motions this Catom would have from ``cell``, one motion away, on the sensed occupancy."""
+        assert self.cell is not None
         states = self.sensing.world.states
-        states.set(path[0], EMPTY)
+        states.set(self.cell, EMPTY)
         try:
-            onward = feasible_motions(states, self.rules, self.node_id, path[1], NO_FAULTS)
+            return feasible_motions(states, self.rules, self.node_id, cell, NO_FAULTS)
         finally:
-            states.set(path[0], OCCUPIED)
-        return any(m.target == path[2] for m in onward)
+            states.set(self.cell, OCCUPIED)
 
     def _request(self, target: Cell, pivot: Cell) -> None:
         self._seq += 1
@@ -984,9 +989,8 @@ class ReconfigurationCatom(Catom):
             return
         self.moving = False
         self.motions += 1
-        if self.cell is not None:
-            leg.trail.append(self.cell)
         self.cell = msg.cell
+        leg.trail.append(msg.cell)
         leg.stuck = 0
         if not leg.cleared and msg.cell != leg.goal:
             a, b, flags, slot = decode_step(leg.step)

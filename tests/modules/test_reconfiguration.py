@@ -4,22 +4,27 @@ from __future__ import annotations
 
 import pytest
 
-from catomnav.messaging import Level, LightRelease, LightRequest
+from catomnav.messaging import WORLD_ID, Level, LightRelease, LightRequest, MotionDone
+from catomnav.messaging.rounds import MemoryRounds
 from catomnav.modules.reconfiguration import (
     CLEAR,
     FROM_PORE,
     TO_PORE,
+    YIELD_AFTER,
     LightKeeper,
+    ReconfigurationCatom,
     ReconfigurationSetup,
     box_cells,
     decode_step,
     step_code,
 )
+from catomnav.modules.runtime import VirtualClock
 from catomnav.planner import build_order
 from catomnav.planner.maxflow import plan_two_stage
 from catomnav.planner.traffic_light import deadlock_in
-from catomnav.reconfigure import ReconfigureConfig, run_reconfiguration
+from catomnav.reconfigure import ReconfigureConfig, WorldSensing, run_reconfiguration
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
+from catomnav.sim.world_authority import contacts_message
 
 
 def _setup(name: str) -> ReconfigurationSetup:
@@ -50,6 +55,30 @@ def test_setup_gives_each_unit_its_source_frame_and_a_keeper_that_stays():
     assert first.sources == setup.units[0].cells and first.exit is not None
     target = setup.tiling.meta_module(setup.units[0].move.target)
     assert last.finals == target.frame_cells and last.entry is not None
+
+
+def test_a_catom_that_gives_way_steps_back_the_way_it_came():
+    scenario = get_reconfiguration("move-one-step")
+    scaffold = scenario.initial_scaffold()
+    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
+    world = scaffold.world()
+    task = setup.task(0, 0, 1)
+    node, away = next((n, m) for n in setup.units[0].members for m in world.motions(n) if m.target in task.region)
+    catom = ReconfigurationCatom(
+        MemoryRounds().transport_for(node), node, None, VirtualClock(), setup, WorldSensing(world), build_order.PlanCache()
+    )
+    start = catom.cell = world.cell_of(node)
+    catom._start_leg(step_code(0, 1, 0), task.exit)
+    catom._request(away.target, away.pivot)
+    world.apply(away)
+    to_catom = catom.endpoint.envelope(node) | {"sender": WORLD_ID}
+    catom.on_message(contacts_message(world, node, to_catom))  # the world tells a mover its new contacts first
+    catom.on_message(MotionDone(catom._seq, away.target, 0, **to_catom))
+    catom.on_round()
+    assert catom.cell == away.target and catom.leg is not None
+    catom.leg.stuck = 3 * YIELD_AFTER  # long enough to give way to any unit's Catom near it
+    way = catom._give_way(catom.leg)
+    assert way is not None and way.target == start and catom.leg.pause > 0
 
 
 def _request(keeper: LightKeeper, unit: int, mm) -> LightRequest:
