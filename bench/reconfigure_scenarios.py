@@ -1,9 +1,10 @@
 """Every built-in reconfiguration with both methods, and the small ones with 1-3 faults of each kind: rounds,
 rotations and messages, against the original C++ runs.
 
-Slow: the runs go two at a time, and humanoid3d (1,800 Catoms, over an hour per method) is left out
-unless ``--all`` is given (``.venv/bin/python bench/reconfigure_scenarios.py --all``). The anchors are the
-numbers the issue quotes from the original RePoSt/ASAPs code (centralised flow, and the distributed
+Slow (about 30 min on 2 cores): the runs go two at a time, and humanoid3d (1,800 Catoms; with A* it
+stops at round 1,225 after about half an hour) is left out unless ``--all`` is given
+(``.venv/bin/python bench/reconfigure_scenarios.py --all``). The anchors are the numbers the issue
+quotes from the original RePoSt/ASAPs code (centralised flow, and the distributed
 generations where the centralised one does not finish).
 """
 
@@ -24,8 +25,6 @@ ANCHORS = {  # the best original runs: rounds, rotations, messages (humanoid: fe
     "ltoc": (810, 7254, 74928),
     "humanoid": (1575, None, 167884),
 }
-
-
 FAULT_SCENARIOS = ("tower-to-row", "ltoc1")
 FAULT_KINDS = ("connector", "module", "cell")
 SLOW = ("humanoid3d",)
@@ -49,9 +48,9 @@ def run_all(jobs: list[Job]) -> dict[Job, dict[str, Any]]:
     return found
 
 
-def _row(label: str, summary: dict[str, Any]) -> tuple[str, str, str]:
-    done = "done" if summary["success"] else f"{summary['units_moved']}/{summary['units']} units"
-    counts = f"{summary['time_steps']:,} / {summary['motions']:,} / {summary['messages']:,}"
+def _row(label: str, result: dict[str, Any]) -> tuple[str, str, str]:
+    done = "done" if result["success"] else f"{result['units_moved']}/{result['units']} units"
+    counts = f"{result['time_steps']:,} / {result['motions']:,} / {result['messages']:,}"
     return f"{label}: rounds / rotations / messages", counts, done
 
 
