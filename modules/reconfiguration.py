@@ -512,12 +512,20 @@ class UnitLeader:
         return hop.lights(self.path, self.setup.rooms(self.index, hop.a, hop.b))
 
     def _widen(self, i: int) -> list[Action] | None:
-        """Segment ``i`` found no plan in its boxes: borrow the next room beside it (giving back the last), or None."""
+        """Segment ``i`` found no plan in its boxes: borrow the next room beside it (giving back the last), or None.
+
+        A parked segment that tried every room streams again, with the rooms from the first on: some
+        hops fit only streaming with a room (on humanoid3d, hops along x beside a second layer of MMs).
+        """
         hop = self.hops[i]
         rooms = self.setup.rooms(self.index, hop.a, hop.b)
         room = hop.flags // ROOM
-        if room >= len(rooms) or hop.started:
+        if hop.started or not rooms:
             return None
+        if room >= len(rooms):
+            if not self._set_parked(i, False):
+                return None
+            room = 0
         actions = self._give_back(i)
         hop.flags = hop.flags % ROOM + (room + 1) * ROOM
         hop.task = self.setup.task(self.index, hop.a, hop.b, hop.flags)
@@ -533,16 +541,24 @@ class UnitLeader:
         return [LightCall(room[0], release=True)]
 
     def _park(self, i: int) -> bool:
-        """Segment ``i`` found no streaming plan: let it end on the next MM's filling cells, and the next start there."""
+        """Segment ``i`` found no streaming plan and borrows no room yet: let it end on the next MM's filling cells,
+        and the next start there."""
         hop = self.hops[i]
-        if hop.task.exit is None or i + 1 >= len(self.hops) or not self.hops[i + 1].untouched:
+        if hop.task.exit is None or hop.flags // ROOM or i + 1 >= len(self.hops) or not self.hops[i + 1].untouched:
+            return False
+        return self._set_parked(i, True)
+
+    def _set_parked(self, i: int, parked: bool) -> bool:
+        """Let segment ``i`` end on the next MM's pore, or no longer; False when it is already so (or is the last)."""
+        hop = self.hops[i]
+        if i + 1 >= len(self.hops) or bool(hop.flags & TO_PORE) == parked:
             return False
         after = self.hops[i + 1]
-        hop.flags |= TO_PORE
-        hop.task = self.setup.task(self.index, hop.a, hop.b, hop.flags)
-        hop.failed, hop.backoff = -1, 1
-        after.flags |= FROM_PORE
-        after.task = self.setup.task(self.index, after.a, after.b, after.flags)
+        hop.flags ^= TO_PORE
+        after.flags ^= FROM_PORE
+        for segment in (hop, after):
+            segment.task = self.setup.task(self.index, segment.a, segment.b, segment.flags)
+            segment.failed, segment.backoff = -1, 1
         return True
 
     def advance(self) -> list[Action]:

@@ -195,6 +195,24 @@ def test_a_unit_that_finds_no_placement_stops_the_run_with_a_report_not_a_hang(m
     assert result.stall is not None and "no placement found" in str(result.stall)
 
 
+def test_a_hop_without_a_plan_parks_then_borrows_every_room_parked_and_streaming(monkeypatch):
+    setup = _setup("move-one-step")
+    first = setup.tiling.seed(setup.units[0].move.path[0])
+    asked: list[build_order.StreamTask] = []
+
+    def no_plan(states, task, **kwargs):
+        if task.origin == first and task not in asked:
+            asked.append(task)
+        return None
+
+    monkeypatch.setattr(build_order, "plan_stream", no_plan)
+    run_reconfiguration(ReconfigureConfig(scenario="move-one-step", stall_rounds=100))
+    n_rooms = len(setup.rooms(0, 0, 1))
+    streaming = [t.exit is not None for t in asked]
+    assert streaming == [True] + [False] * (1 + n_rooms) + [True] * n_rooms
+    assert len({t.region for t in asked[-n_rooms:]}) == n_rooms  # a new room each time
+
+
 def _comparable(result) -> tuple:
     messages = {k: v for k, v in result.messages.items() if k != "dropped"}  # Zenoh never sees a message to nobody
     return result.time_steps, result.motions, result.success, messages
