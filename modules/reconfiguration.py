@@ -420,9 +420,10 @@ class UnitLeader:
     Catoms stream through each hop one after the other, the first ones parking as bridges when the
     plan says so. When a hop finds no such plan (typically: its bridges and those of the next hop
     cannot stand together while Catoms still come through), the unit parks on the filling cells of
-    the next MM instead and makes the next hop from there once all ten are in. Lights are asked for
-    one at a time, in path order (a grant always answers the one request out): the first hop's at
-    the start, the next hop's once a hop has its plan.
+    the next MM instead and makes the next hop from there once all ten are in; failing that too, it
+    borrows the rooms beside the hop one by one, parked, then streaming again (:meth:`_widen`).
+    Lights are asked for one at a time, in path order (a grant always answers the one request
+    out): the first hop's at the start, the next hop's once a hop has its plan.
     """
 
     def __init__(self, setup: ReconfigurationSetup, index: int, sensing: Sensing, cache: PlanCache) -> None:
