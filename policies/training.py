@@ -26,6 +26,7 @@ import numpy as np
 import torch as th
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
@@ -267,6 +268,8 @@ def learn(
     clock = [0.0]
     env = make_vec(clock) if make_vec is not None else make_vec_env(config, clock, faults)
     model = make_model(env, out) if make_model is not None else build_model(env, out, config)
+    if model.tensorboard_log is None:
+        model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's own leaves an empty /tmp/SB3-<time> per run
     curve: list[dict[str, Any]] = []
     evaluation = (
         make_evaluation(curve, log) if make_evaluation is not None else GreedyEvaluation(config, config.eval_every, curve, log)

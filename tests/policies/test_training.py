@@ -1,5 +1,7 @@
 """Training, export and fine-tuning with real (short) MaskablePPO runs."""
 
+import tempfile
+
 import numpy as np
 import pytest
 import torch as th
@@ -39,6 +41,14 @@ def test_a_short_real_training_run_beats_a_random_policy_on_one_goal(short_run):
     learned = run_episode(PolicyAgent(short_run.policy), env, {"goal": GOAL})
     assert learned["success"] and learned["motions"] <= 12
     assert random_success(env) < 0.5
+
+
+def test_training_leaves_no_log_folder_behind(tmp_path, monkeypatch):
+    """SB3's default logger makes an empty SB3-<time> folder in the temp directory on every run."""
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    config = TrainConfig(goals=(GOAL,), steps=128, n_envs=1, n_steps=64, batch_size=64, eval_every=128, seed=0)
+    learn(config, None, progress_bar=False, log=lambda _: None)
+    assert not list(tmp_path.glob("SB3-*"))
 
 
 def test_numpy_export_takes_the_torch_policys_decision_on_every_probe_state(short_run):
