@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Protocol
@@ -68,8 +69,9 @@ STRIDE = 64  # step code of an order: see ``step_code``
 CLEAR = 32
 MAX_PATH = 128  # longest MM path a step code can describe
 FROM_PORE, TO_PORE = 1, 2  # a segment starts from / ends on the filling cells of its first / last MM
-ROOM = 4  # flags // ROOM: 1 + which of the segment's ``rooms`` it may also use (0: none)
-FLAGS = 64  # flags of a segment are below this
+EVERY_ROOM = 4  # a segment borrows all of its ``rooms`` at once
+ROOM = 8  # flags // ROOM: 1 + which one of the segment's ``rooms`` it borrows (0: none)
+FLAGS = 128  # flags of a segment are below this
 CLEAR_DISTANCE = 1.9  # block sizes from the entry: two motions away, the next Catom may come
 BOX = (range(-1, 3), range(-1, 2), range(0, 4))  # the 48-cell box an MM owns, as offsets from its seed
 RL_SLACK = 2  # a policy leg may take this many times the A* length (plus RL_EXTRA) before A* takes over
@@ -87,13 +89,21 @@ def box_cells(tiling: Tiling, mm: MMCoord) -> frozenset[Cell]:
     return frozenset((x + dx, y + dy, z + dz) for dx in BOX[0] for dy in BOX[1] for dz in BOX[2])
 
 
+def borrowed(flags: int, rooms: tuple[MMCoord, ...]) -> tuple[MMCoord, ...]:
+    """Which of ``rooms`` (those beside a segment) the segment with ``flags`` borrows."""
+    if flags & EVERY_ROOM:
+        return rooms
+    room = flags // ROOM
+    return rooms[room - 1 : room] if room else ()
+
+
 def direction_name(a: MMCoord, b: MMCoord) -> str:
     return _DIRECTION_NAMES[(b[0] - a[0], b[1] - a[1], b[2] - a[2])]
 
 
 def step_code(a: int, b: int, slot: int, flags: int = 0) -> int:
-    """Slot ``slot`` of the segment from ``path[a]`` to ``path[b]`` (``flags``: ``FROM_PORE | TO_PORE``, plus the room
-    times ``ROOM``): the slot-th Catom to start it, ``count + i`` for the i-th bridge to leave, plus ``CLEAR`` for
+    """Slot ``slot`` of the segment from ``path[a]`` to ``path[b]`` (``flags``: ``FROM_PORE | TO_PORE | EVERY_ROOM``, plus
+    the room times ``ROOM``): the slot-th Catom to start it, ``count + i`` for the i-th bridge to leave, plus ``CLEAR`` for
     "clear of the entry"."""
     return ((a * MAX_PATH + b) * FLAGS + flags) * STRIDE + slot
 
@@ -171,8 +181,8 @@ class ReconfigurationSetup:
 
         From the source cells (``a == 0``), the filling cells of ``path[a]`` (``FROM_PORE``: the unit
         gathered there) or the entry of ``path[a]``; to the entry of ``path[b]``, its filling cells
-        (``TO_PORE``), or the target's frame (filling) cells when ``path[b]`` is the target. With a
-        room (``flags // ROOM``), the box of that one of :meth:`rooms` is part of the region too.
+        (``TO_PORE``), or the target's frame (filling) cells when ``path[b]`` is the target. The boxes
+        of the :meth:`rooms` it borrows (:func:`borrowed`) are part of the region too.
         """
         key = (index, a, b, flags)
         found = self._tasks.get(key)
@@ -187,7 +197,7 @@ class ReconfigurationSetup:
         elif flags & TO_PORE:
             finals = tiling.meta_module(path[b], filled=True).filling_cells
         sources = unit.cells if a == 0 else tiling.meta_module(path[a], filled=True).filling_cells if flags & FROM_PORE else ()
-        room = self.rooms(index, a, b)[flags // ROOM - 1 :][:1] if flags // ROOM else ()
+        room = borrowed(flags, self.rooms(index, a, b))
         found = self._tasks[key] = StreamTask(
             tiling.seed(path[a]),
             frozenset().union(*(box_cells(tiling, m) for m in (*path[a : b + 1], *room))),
@@ -375,7 +385,9 @@ class _Hop:
     a: int
     b: int
     task: StreamTask
-    flags: int = 0  # FROM_PORE, TO_PORE, room
+    flags: int = 0  # FROM_PORE, TO_PORE, rooms
+    placements: tuple[int, ...] = (0,)  # the TO_PORE and room parts of ``flags`` to try, in order (see UnitLeader)
+    tried: int = 0  # ... the one of them in use
     plan: StreamPlan | None = None
     queue: list[int] = field(default_factory=list)  # Catoms at the entry, in order of arrival
     started: int = 0  # Catoms given their order of this segment
@@ -408,10 +420,18 @@ class _Hop:
     def step(self, slot: int) -> int:
         return step_code(self.a, self.b, slot, self.flags)
 
-    def lights(self, path: tuple[MMCoord, ...], rooms: tuple[MMCoord, ...]) -> tuple[MMCoord, ...]:
-        """The MMs this segment needs the light of: those it crosses, and the room it borrows."""
-        room = self.flags // ROOM
-        return path[self.a : self.b + 1] + (rooms[room - 1 : room] if room else ())
+
+def placements(n_rooms: int, parkable: bool) -> tuple[int, ...]:
+    """The placements a segment tries, in order, until one has a plan (the ``TO_PORE`` and room parts of its flags).
+
+    Streaming in its boxes, then with every room beside it at once (one search where the rooms one
+    by one would be up to 15; parked units fill and empty a pore, which costs motions), then parked
+    on the next MM's pore, parked with each room, and last streaming with each room (a search in a
+    larger region can use up its budget where a smaller one finds a plan).
+    """
+    one = tuple((k + 1) * ROOM for k in range(n_rooms))
+    parked = (TO_PORE, *(TO_PORE | room for room in one)) if parkable else ()
+    return (0, *((EVERY_ROOM,) if n_rooms else ()), *parked, *one)
 
 
 class UnitLeader:
@@ -419,9 +439,9 @@ class UnitLeader:
 
     Catoms stream through each hop one after the other, the first ones parking as bridges when the
     plan says so. When a hop finds no such plan (typically: its bridges and those of the next hop
-    cannot stand together while Catoms still come through), the unit parks on the filling cells of
-    the next MM instead and makes the next hop from there once all ten are in; failing that too, it
-    borrows the rooms beside the hop one by one, parked, then streaming again (:meth:`_widen`).
+    cannot stand together while Catoms still come through), it tries its other :func:`placements`
+    in turn: borrowing the free MMs beside it (rooms, under their lights), or parking the unit on
+    the filling cells of the next MM and making the next hop from there once all ten are in.
     Lights are asked for one at a time, in path order (a grant always answers the one request
     out): the first hop's at the start, the next hop's once a hop has its plan.
     """
@@ -433,7 +453,11 @@ class UnitLeader:
         self.path = self.unit.move.path
         self.sensing = sensing
         self.cache = cache
-        self.hops = [_Hop(h, h + 1, setup.task(index, h, h + 1)) for h in range(setup.n_hops(index))]
+        n = setup.n_hops(index)
+        self.hops = [
+            _Hop(h, h + 1, setup.task(index, h, h + 1), placements=placements(len(setup.rooms(index, h, h + 1)), h + 1 < n))
+            for h in range(n)
+        ]
         self.granted: set[MMCoord] = set()
         self.asked: MMCoord | None = None  # the request out
         self.to_ask: list[MMCoord] = []
@@ -508,59 +532,43 @@ class UnitLeader:
             hop.failed = sensing.version
         return found
 
+    def _rooms(self, i: int) -> tuple[MMCoord, ...]:
+        """The rooms segment ``i`` borrows."""
+        hop = self.hops[i]
+        return borrowed(hop.flags, self.setup.rooms(self.index, hop.a, hop.b))
+
     def _lights(self, i: int) -> tuple[MMCoord, ...]:
+        """The MMs segment ``i`` needs the light of: those it crosses, and the rooms it borrows."""
         hop = self.hops[i]
-        return hop.lights(self.path, self.setup.rooms(self.index, hop.a, hop.b))
+        return self.path[hop.a : hop.b + 1] + self._rooms(i)
 
-    def _widen(self, i: int) -> list[Action] | None:
-        """Segment ``i`` found no plan in its boxes: borrow the next room beside it (giving back the last), or None.
-
-        A parked segment that tried every room streams again, with the rooms from the first on: some
-        hops fit only streaming with a room (on humanoid3d, hops along x beside a second layer of MMs).
-        """
+    def _fall_back(self, i: int) -> list[Action] | None:
+        """Segment ``i`` found no plan: move on to its next placement, or None when it tried them all."""
         hop = self.hops[i]
-        rooms = self.setup.rooms(self.index, hop.a, hop.b)
-        room = hop.flags // ROOM
-        if hop.started or not rooms:
+        if hop.tried + 1 >= len(hop.placements):
             return None
-        if room >= len(rooms):
-            if not self._set_parked(i, False):
-                return None
-            room = 0
-        actions = self._give_back(i)
-        hop.flags = hop.flags % ROOM + (room + 1) * ROOM
+        before = self._rooms(i)
+        hop.tried += 1
+        placement = hop.placements[hop.tried]
+        hop.flags = hop.flags & FROM_PORE | placement
+        self._retask(hop)
+        after = self.hops[i + 1] if i + 1 < len(self.hops) else None
+        if after is not None and bool(after.flags & FROM_PORE) != bool(placement & TO_PORE):
+            after.flags ^= FROM_PORE
+            self._retask(after)
+        now = self._rooms(i)
+        return self._give_back(i, [m for m in before if m not in now]) + self._request(now)
+
+    def _retask(self, hop: _Hop) -> None:
         hop.task = self.setup.task(self.index, hop.a, hop.b, hop.flags)
         hop.failed, hop.backoff = -1, 1
-        return actions + self._request((rooms[room],))
 
-    def _give_back(self, i: int) -> list[Action]:
-        """Segment ``i`` is done with its room: release its light, unless another segment still borrows it."""
-        room = self._lights(i)[self.hops[i].b - self.hops[i].a + 1 :]
-        if not room or any(room[0] in self._lights(k) for k, hop in enumerate(self.hops) if k != i and not hop.finished):
-            return []
-        self.granted.discard(room[0])
-        return [LightCall(room[0], release=True)]
-
-    def _park(self, i: int) -> bool:
-        """Segment ``i`` found no streaming plan and borrows no room yet: let it end on the next MM's filling cells,
-        and the next start there."""
-        hop = self.hops[i]
-        if hop.task.exit is None or hop.flags // ROOM or i + 1 >= len(self.hops) or not self.hops[i + 1].untouched:
-            return False
-        return self._set_parked(i, True)
-
-    def _set_parked(self, i: int, parked: bool) -> bool:
-        """Let segment ``i`` end on the next MM's pore, or no longer; False when it is already so (or is the last)."""
-        hop = self.hops[i]
-        if i + 1 >= len(self.hops) or bool(hop.flags & TO_PORE) == parked:
-            return False
-        after = self.hops[i + 1]
-        hop.flags ^= TO_PORE
-        after.flags ^= FROM_PORE
-        for segment in (hop, after):
-            segment.task = self.setup.task(self.index, segment.a, segment.b, segment.flags)
-            segment.failed, segment.backoff = -1, 1
-        return True
+    def _give_back(self, i: int, rooms: Iterable[MMCoord]) -> list[Action]:
+        """Segment ``i`` is done with ``rooms``: release their lights, but those another segment still borrows."""
+        others = {m for k, hop in enumerate(self.hops) if k != i and not hop.finished for m in self._lights(k)}
+        released = [m for m in rooms if m in self.granted and m not in others]
+        self.granted.difference_update(released)
+        return [LightCall(m, release=True) for m in released]
 
     def advance(self) -> list[Action]:
         """Start what can start: plans of segments whose lights are green, then the next Catom of every idle segment."""
@@ -570,11 +578,9 @@ class UnitLeader:
             hop = self.hops[i]
             if hop.plan is None and self._ready(i):
                 hop.plan = self._plan(i)
-                if hop.plan is None and self._park(i):
-                    continue
-                widened = self._widen(i) if hop.plan is None else None
-                if widened is not None:
-                    actions += widened
+                fallen = self._fall_back(i) if hop.plan is None else None
+                if fallen is not None:
+                    actions += fallen
                     continue
                 if hop.plan is not None and i + 1 < len(self.hops):
                     after = self.hops[i + 1]
@@ -651,7 +657,7 @@ class UnitLeader:
         if hop.finished:
             last = i == len(self.hops) - 1
             actions += [LightCall(m, release=True) for m in self.path[hop.a : hop.b + last]]
-            actions += self._give_back(i)
+            actions += self._give_back(i, self._rooms(i))
             self.finished = last
         return actions
 

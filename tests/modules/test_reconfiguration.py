@@ -195,7 +195,7 @@ def test_a_unit_that_finds_no_placement_stops_the_run_with_a_report_not_a_hang(m
     assert result.stall is not None and "no placement found" in str(result.stall)
 
 
-def test_a_hop_without_a_plan_parks_then_borrows_every_room_parked_and_streaming(monkeypatch):
+def test_a_hop_without_a_plan_borrows_every_room_then_parks_then_borrows_each_room(monkeypatch):
     setup = _setup("move-one-step")
     first = setup.tiling.seed(setup.units[0].move.path[0])
     asked: list[build_order.StreamTask] = []
@@ -209,7 +209,9 @@ def test_a_hop_without_a_plan_parks_then_borrows_every_room_parked_and_streaming
     run_reconfiguration(ReconfigureConfig(scenario="move-one-step", stall_rounds=100))
     n_rooms = len(setup.rooms(0, 0, 1))
     streaming = [t.exit is not None for t in asked]
-    assert streaming == [True] + [False] * (1 + n_rooms) + [True] * n_rooms
+    assert n_rooms > 1 and streaming == [True, True] + [False] * (1 + n_rooms) + [True] * n_rooms
+    every = asked[1].region
+    assert every > asked[0].region and all(t.region < every for t in asked[-n_rooms:])
     assert len({t.region for t in asked[-n_rooms:]}) == n_rooms  # a new room each time
 
 
