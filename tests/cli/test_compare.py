@@ -68,10 +68,9 @@ def test_several_scaffold_sizes_in_one_table(capsys: pytest.CaptureFixture[str],
 def test_the_same_seed_gives_the_same_table_on_both_transports(capsys: pytest.CaptureFixture[str]) -> None:
     """One episode whose fault appears on the way (the gather methods gather again), over 30 Zenoh processes.
 
-    Equal but for what the order of arrival decides: the bytes of a gather (the shape of its echo tree)
-    and the rounds (measured in memory only). Memory delivers in send order, so its echo tree is a
-    breadth-first one and every record travels its hop distance to the origin: the fewest bytes any
-    order of arrival gives (over Zenoh a record may come the long way round: 16 % more was seen).
+    Equal but for what the order of arrival decides: the bytes of a gather (the shape of its echo tree,
+    which decides how far each record travels; CI saw 0.2 % fewer and 16 % more than in memory, since
+    msgpack integers also vary in size) and the rounds (measured in memory only).
     """
     args = ["--faults", "1", "--mid-episode", "1", "--episodes", "1", "--seed", "1", "--json"]
     _, memory, _ = compare(capsys, *args)
@@ -84,7 +83,6 @@ def test_the_same_seed_gives_the_same_table_on_both_transports(capsys: pytest.Ca
         assert theirs["mean_rounds"] is None and mine["mean_rounds"] is not None
         loose = {"mean_rounds"} | ({"mean_bytes"} if mine["method"] in GATHERS else set())
         assert {k: v for k, v in mine.items() if k not in loose} == {k: v for k, v in theirs.items() if k not in loose}
-        assert theirs["mean_bytes"] >= mine["mean_bytes"]
 
 
 @pytest.mark.parametrize(
