@@ -410,10 +410,6 @@ class _Hop:
         return self.passed == self.task.count - self.n_bridges and len(self.parked) == self.n_bridges
 
     @property
-    def untouched(self) -> bool:
-        return self.plan is None and not self.queue and self.started == 0
-
-    @property
     def finished(self) -> bool:
         return self.done == self.task.count
 
