@@ -587,7 +587,8 @@ class _Search:
             ahead = self.reach(start) if task.entry is not None else found
             self.states.set(cell, EMPTY)
             gap = min(_distance(c, t) for c in ahead for t in targets)
-            scored.append((gap, -len(ahead), _distance(cell, targets[0]), cell))
+            motions = min((ahead[t] for t in targets if t in ahead), default=math.inf)
+            scored.append((gap, motions, -len(ahead), _distance(cell, targets[0]), cell))
         scored.sort()
         return [cell for *_, cell in scored[:BRANCHING]]
 
