@@ -573,7 +573,7 @@ class _Search:
         """Bridge candidates among the cells reached, those that bring the next Catom nearest to the demand first.
 
         A bridge is a pivot for the Catoms after it: what it is worth shows in how close to the exit
-        (or the final cells) the next Catom gets with it standing.
+        (or the final cells) the next Catom gets with it standing, and then in how few motions.
         """
         task = self.task
         excluded = {task.entry, task.exit, *task.finals, *task.sources}

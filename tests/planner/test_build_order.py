@@ -5,7 +5,15 @@ from __future__ import annotations
 import pytest
 
 from catomnav.modules.reconfiguration import FROM_PORE, ROOM, TO_PORE, ReconfigurationSetup, box_cells
-from catomnav.planner.build_order import PlanCache, StreamTask, Upstream, plan_stream, reachable, replay_ok
+from catomnav.planner.build_order import (
+    PlanCache,
+    StreamTask,
+    Upstream,
+    plan_stream,
+    reachable,
+    reachable_stream,
+    replay_ok,
+)
 from catomnav.planner.maxflow import plan_two_stage
 from catomnav.sim.lattice import connected_without
 from catomnav.sim.motion_rules import EMPTY, OCCUPIED, motion_rules
@@ -68,6 +76,28 @@ def test_a_left_hop_a_lone_catom_cannot_make_gets_bridges_and_every_catom_then_g
     assert found is not None and 1 <= len(found.bridges) <= 3
     assert sorted(found.unwind) == sorted(found.bridges)
     assert replay_ok(states, task, found)
+
+
+def test_the_first_bridge_is_the_cell_that_leaves_the_next_catom_the_fewest_motions():
+    """On ltoc1, unit 1's hop 2 -> 3 needs two bridges: with the first one standing, the second Catom gets to
+    the exit in 5 motions, as few as any cell the first one could take allows (9 when ranked by reach only)."""
+    setup, world = _setup("ltoc1")
+    states = _without_unit(setup, world, 1)
+    task = setup.task(1, 2, 3)
+    found = plan_stream(states, task)
+    assert found is not None and len(found.bridges) == 2
+    rules = motion_rules()
+    assert task.entry is not None and task.exit is not None
+
+    def motions_with(cell: tuple[int, int, int]) -> int | None:
+        states.set(cell, OCCUPIED)
+        found = reachable_stream(states, rules, task.entry, task.region).get(task.exit)
+        states.set(cell, EMPTY)
+        return found
+
+    first = reachable(states, rules, task.entry, task.region)
+    options = [m for c in first if c not in (task.entry, task.exit) and (m := motions_with(c)) is not None]
+    assert motions_with(found.bridges[0]) == min(options) == 5
 
 
 def test_a_dismantle_order_keeps_the_structure_in_one_piece_at_every_departure():
