@@ -91,9 +91,9 @@ def test_the_first_bridge_is_the_cell_that_leaves_the_next_catom_the_fewest_moti
 
     def motions_with(cell: tuple[int, int, int]) -> int | None:
         states.set(cell, OCCUPIED)
-        found = reachable_stream(states, rules, task.entry, task.region).get(task.exit)
+        motions = reachable_stream(states, rules, task.entry, task.region).get(task.exit)
         states.set(cell, EMPTY)
-        return found
+        return motions
 
     first = reachable(states, rules, task.entry, task.region)
     options = [m for c in first if c not in (task.entry, task.exit) and (m := motions_with(c)) is not None]
