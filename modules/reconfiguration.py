@@ -138,7 +138,8 @@ class ReconfigurationSetup:
     keeper: int
     method: str = "astar"
     rule: str = DEFAULT_RULE
-    _tasks: dict[tuple[int, int], StreamTask] = field(default_factory=dict, init=False, repr=False)
+    _tasks: dict[tuple[int, int, int, int], StreamTask] = field(default_factory=dict, init=False, repr=False)
+    _rooms: dict[tuple[int, int, int], tuple[MMCoord, ...]] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -216,11 +217,19 @@ class ReconfigurationSetup:
         hop (the Catoms' way goes round the outside). These are the MMs next to the segment that
         no shape holds and no unit crosses: only a unit borrowing them goes there, under their light.
         """
+        key = (index, a, b)
+        found = self._rooms.get(key)
+        if found is None:
+            path = self.units[index].move.path
+            near = {n for m in path[a : b + 1] for n in mm_neighbours(m)}
+            found = self._rooms[key] = tuple(sorted(near - self._taken))[: FLAGS // ROOM - 1]
+        return found
+
+    @cached_property
+    def _taken(self) -> frozenset[MMCoord]:
+        """MMs a shape holds or a unit crosses: never a room."""
         plan = self.plan
-        taken = set(plan.initial) | set(plan.target) | {m for move in plan.moves for m in move.path}
-        path = self.units[index].move.path
-        near = {n for m in path[a : b + 1] for n in mm_neighbours(m)}
-        return tuple(sorted(near - taken))[: FLAGS // ROOM - 1]
+        return frozenset(plan.initial) | frozenset(plan.target) | {m for move in plan.moves for m in move.path}
 
     def n_hops(self, index: int) -> int:
         return len(self.units[index].move.path) - 1
@@ -385,9 +394,9 @@ class _Hop:
     a: int
     b: int
     task: StreamTask
-    flags: int = 0  # FROM_PORE, TO_PORE, rooms
     placements: tuple[int, ...] = (0,)  # the TO_PORE and room parts of ``flags`` to try, in order (see UnitLeader)
     tried: int = 0  # ... the one of them in use
+    from_pore: bool = False  # the segment before parked the unit on this one's first MM
     plan: StreamPlan | None = None
     queue: list[int] = field(default_factory=list)  # Catoms at the entry, in order of arrival
     started: int = 0  # Catoms given their order of this segment
@@ -412,6 +421,11 @@ class _Hop:
     @property
     def finished(self) -> bool:
         return self.done == self.task.count
+
+    @property
+    def flags(self) -> int:
+        """``FROM_PORE``, ``TO_PORE`` and the rooms, as in a step code."""
+        return (FROM_PORE if self.from_pore else 0) | self.placements[self.tried]
 
     def step(self, slot: int) -> int:
         return step_code(self.a, self.b, slot, self.flags)
@@ -494,7 +508,7 @@ class UnitLeader:
     def _ready(self, i: int) -> bool:
         hop = self.hops[i]
         lights = all(m in self.granted for m in self._lights(i))
-        if hop.flags & FROM_PORE:
+        if hop.from_pore:
             return lights and self.hops[i - 1].finished
         return lights and (hop.a == 0 or bool(hop.queue))
 
@@ -545,12 +559,11 @@ class UnitLeader:
             return None
         before = self._rooms(i)
         hop.tried += 1
-        placement = hop.placements[hop.tried]
-        hop.flags = hop.flags & FROM_PORE | placement
         self._retask(hop)
         after = self.hops[i + 1] if i + 1 < len(self.hops) else None
-        if after is not None and bool(after.flags & FROM_PORE) != bool(placement & TO_PORE):
-            after.flags ^= FROM_PORE
+        parked = bool(hop.flags & TO_PORE)
+        if after is not None and after.from_pore != parked:
+            after.from_pore = parked
             self._retask(after)
         now = self._rooms(i)
         return self._give_back(i, [m for m in before if m not in now]) + self._request(now)
