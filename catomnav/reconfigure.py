@@ -131,6 +131,8 @@ class ReconfigureResult:
     faults: list[str]
     policy_legs: int = 0
     fallbacks: int = 0
+    decisions: int = 0  # views the policy chose on
+    forced: int = 0  # motions of policy legs with a single way on (no view asked, no policy needed)
     plans: dict[str, int] = field(default_factory=dict)  # placement searches: solved, cache hits
     stall: Stall | None = None
     wall_s: float = 0.0
@@ -165,6 +167,8 @@ class ReconfigureResult:
             "faults": self.faults,
             "policy_legs": self.policy_legs,
             "policy_fallbacks": self.fallbacks,
+            "policy_decisions": self.decisions,
+            "policy_forced_motions": self.forced,
             "placement_searches": self.plans,
             "stall": None if self.stall is None else str(self.stall),
             "wall_s": round(self.wall_s, 3),
@@ -346,6 +350,8 @@ class Reconfiguration:
             faults=[describe(f) for f in self.faults],
             policy_legs=sum(c.policy_legs for c in catoms),
             fallbacks=sum(c.fallbacks for c in catoms),
+            decisions=sum(c.decisions for c in catoms),
+            forced=sum(c.forced for c in catoms),
             plans={"searched": cache.misses, "cached": cache.hits},
             stall=stall,
             wall_s=time.perf_counter() - began,

@@ -14,10 +14,11 @@ to. The distributed half runs in three roles, one :class:`ReconfigurationCatom` 
   which order (:mod:`catomnav.planner.build_order`: bridges, a dismantle order, a build order),
   tells each Catom its next cell (``Coordinate``) and hears when it got there (``CoordinateBack``);
 * every **unit Catom** goes to the cell it was told, one rotation per round, with the learned policy
-  (``rl``: its own local view from ``NeighbourQuery``; A* takes over a leg the policy fails) or with
-  A* (``astar``), inside the boxes of the two MMs of its hop. Each rotation is asked of the world,
-  which carries out the round's rotations together under the Catom-level guard (no two movers in
-  one cell or in each other's way, no moving pivot, the structure stays connected).
+  (``rl``: its own local view from ``NeighbourQuery``, asked where it has a choice to make; A* takes
+  over a leg the policy fails) or with A* (``astar``), inside the boxes of the two MMs of its hop.
+  Each rotation is asked of the world, which carries out the round's rotations together under the
+  Catom-level guard (no two movers in one cell or in each other's way, no moving pivot, the
+  structure stays connected).
 
 Sensing: a Catom planning with A* (a leader, or a unit Catom on an ``astar`` leg) reads the current
 occupancy of the cells around its hop from the :class:`Sensing` it is given, as the A* baselines
@@ -743,6 +744,8 @@ class ReconfigurationCatom(Catom):
         self.motions = 0
         self.policy_legs = 0  # legs the policy started
         self.fallbacks = 0  # ... and A* had to finish
+        self.decisions = 0  # views the policy chose on
+        self.forced = 0  # motions of policy legs with one way on, made without asking the neighbours or the policy
         self._handlers.update(
             {
                 Coordinate: self.on_coordinate,
@@ -871,7 +874,8 @@ class ReconfigurationCatom(Catom):
         if leg.policy:
             self.moving = True  # until the decision is made; ``_stop`` clears it if no motion comes of it
             self._next_decision()
-            return
+            if self.moving or self.leg is not leg:
+                return  # a motion or a view was asked for, or the leg is over; else A* takes over now
         if leg.pause:
             leg.pause -= 1
             return
@@ -915,43 +919,68 @@ class ReconfigurationCatom(Catom):
         leg.path = None
         return best
 
+    def _query(self) -> None:
+        """Ask the neighbours for a view only when the policy has a choice to make.
+
+        The policy picks among the motions on a shortest way (``_decide``); where the sensed
+        occupancy offers one such motion, its answer is known before it is asked, and where it
+        offers none the leg goes to A* whatever the view says. Asking then would only cost messages.
+        A motion the world refused from here is not offered again, so after a denial the Catom asks.
+        """
+        leg, navigator = self.leg, self.navigator
+        if leg is None or navigator is None or self.cell is None:
+            super()._query()
+            return
+        sensed = [
+            m
+            for m in feasible_motions(self.sensing.world.states, self.rules, self.node_id, self.cell, NO_FAULTS)
+            if m.target not in navigator.memory.denied and (self.cell, m.target) not in leg.blocked
+        ]
+        ways = self._shortest_way(leg, [m.target for m in sensed])
+        if len(ways) > 1 or navigator.memory.denied:
+            super()._query()
+        elif ways:
+            self.forced += 1
+            motion = next(m for m in sensed if m.target in ways)
+            self._request(motion.target, motion.pivot)
+        else:
+            self._stop()
+
     def _decide(self, view: LocalView) -> None:
-        """The policy picks among the motions its view offers, masked to those that bring it closer to the goal.
+        """The policy picks among the motions its view offers, masked to those on a shortest way to the goal."""
+        if self.leg is not None and self.navigator is not None:
+            self.decisions += 1
+            self.navigator.allowed = self._shortest_way(self.leg, [m.target for m in view.believed_motions(self.rules)])
+        super()._decide(view)
+
+    def _shortest_way(self, leg: _Leg, targets: list[Cell]) -> set[Cell]:
+        """Those of ``targets`` that bring this Catom closer to the goal, on the sensed occupancy.
 
         A rotation is not always reversible, and here the others keep moving: unmasked, a policy
         that has only seen a small scaffold can take a Catom into a pocket with no way on, and even a
         detour that keeps the goal reachable can end in one once the unit's next Catoms take their
         cells around it (seen on ltoc: the last Catom of a hop walled in beside the MM being built,
-        the builder waiting for it). So the policy chooses among the motions on a shortest way, on
-        the sensed occupancy. The entry it left is read as taken (the next Catom of the unit
-        arrives there), as A* reads it.
+        the builder waiting for it). So the policy chooses among the motions on a shortest way. The
+        entry it left is read as taken (the next Catom of the unit arrives there), as A* reads it.
         """
-        leg, navigator = self.leg, self.navigator
-        if leg is not None and navigator is not None and self.cell is not None:
-            states = self.sensing.world.states
-            states.set(self.cell, EMPTY)
-            filled = leg.refill if leg.refill is not None and states.get(leg.refill) == EMPTY else None
+        assert self.cell is not None
+        states = self.sensing.world.states
+        states.set(self.cell, EMPTY)
+        filled = leg.refill if leg.refill is not None and states.get(leg.refill) == EMPTY else None
+        if filled is not None:
+            states.set(filled, OCCUPIED)
+        no_pivot = frozenset() if leg.refill is None else frozenset({leg.refill})
+
+        def to_goal(cell: Cell) -> float:
+            return cached_reach(states, self.rules, cell, leg.region, no_pivot=no_pivot).get(leg.goal, math.inf)
+
+        try:
+            now = to_goal(self.cell)
+            return {t for t in targets if t in leg.region and t != filled and (t == leg.goal or to_goal(t) < now)}
+        finally:
             if filled is not None:
-                states.set(filled, OCCUPIED)
-            no_pivot = frozenset() if leg.refill is None else frozenset({leg.refill})
-            try:
-                now = cached_reach(states, self.rules, self.cell, leg.region, no_pivot=no_pivot).get(leg.goal, math.inf)
-                navigator.allowed = {
-                    m.target
-                    for m in view.believed_motions(self.rules)
-                    if m.target in leg.region
-                    and m.target != filled
-                    and (
-                        m.target == leg.goal
-                        or cached_reach(states, self.rules, m.target, leg.region, no_pivot=no_pivot).get(leg.goal, math.inf)
-                        < now
-                    )
-                }
-            finally:
-                if filled is not None:
-                    states.set(filled, EMPTY)
-                states.set(self.cell, OCCUPIED)
-        super()._decide(view)
+                states.set(filled, EMPTY)
+            states.set(self.cell, OCCUPIED)
 
     def _stop(self) -> None:
         """The policy's leg is over: at the goal, or A* takes over from here."""

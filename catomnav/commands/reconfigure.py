@@ -124,6 +124,7 @@ def print_table(result: ReconfigureResult) -> None:
         ("denied motions", ", ".join(f"{k} {v}" for k, v in sorted(result.denials.items())) or "none"),
         ("faults", ", ".join(result.faults) or "none"),
         ("policy legs / A* took over", f"{result.policy_legs} / {result.fallbacks}" if result.method == "rl" else None),
+        ("policy decisions / one-way motions", f"{result.decisions} / {result.forced}" if result.method == "rl" else None),
         ("placement searches / cached", f"{result.plans.get('searched', 0)} / {result.plans.get('cached', 0)}"),
         ("wall time (s)", f"{result.wall_s:.1f}"),
     ]

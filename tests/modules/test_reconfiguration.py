@@ -178,8 +178,15 @@ def test_policy_legs_keep_to_shortest_ways_so_they_make_as_many_motions_as_a_sta
 
 def test_a_policy_catom_hears_its_neighbours_within_the_round_so_it_moves_every_round(tower_to_row_by_method):
     astar, rl = tower_to_row_by_method["astar"], tower_to_row_by_method["rl"]
-    assert rl.messages["by_kind"]["NeighbourQuery"] > rl.motions // 2  # it does ask before its motions
+    assert rl.decisions > 0 and rl.messages["by_kind"]["NeighbourQuery"] >= rl.decisions  # it asks before it decides
     assert rl.time_steps == astar.time_steps
+
+
+def test_a_policy_catom_asks_its_neighbours_only_where_it_has_a_choice(tower_to_row_by_method):
+    rl = tower_to_row_by_method["rl"]
+    assert rl.forced > 0  # motions with a single way on, made without a view
+    assert rl.messages["by_kind"]["NeighbourQuery"] <= 12 * rl.decisions  # every query was for a decision
+    assert rl.decisions + rl.forced <= rl.motions + rl.messages["by_kind"].get("MotionDeny", 0)
 
 
 def test_a_run_with_faults_reports_them(capsys):
