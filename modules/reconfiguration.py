@@ -531,7 +531,8 @@ class UnitLeader:
             for cell in parked:
                 states.set(cell, EMPTY)  # the check puts them back where they matter
             passing = before.passed < before.task.count - before.n_bridges
-            upstream = Upstream(before.task, parked, passing, hop.task, self.setup.rule, no_pivot)
+            waiting = before.plan.sources[before.started :]
+            upstream = Upstream(before.task, parked, passing, hop.task, self.setup.rule, no_pivot, waiting)
         check: Check | None = upstream
         if i + 1 < len(self.hops) and hop.task.exit is not None:
             after = self.hops[i + 1]

@@ -359,10 +359,12 @@ class Upstream:
     """The hop before, still under way while this one starts: a :class:`Check` that its Catoms still get through.
 
     ``parked`` are its bridges still standing, in the order they will leave; ``passing`` whether
-    Catoms of it are still to come through its entry. While this hop places its bridges and lets
-    its first Catoms pass, the upstream Catoms must still reach the upstream exit (this hop's
-    entry), and each new cell must be reachable with the upstream bridges standing; this hop's
-    passage must work with the upstream bridges standing, and as each of them leaves.
+    Catoms of it are still to come through its entry; ``waiting`` the source cells of its Catoms
+    yet to start. While this hop places its bridges and lets its first Catoms pass, the upstream
+    Catoms must still reach the upstream exit (this hop's entry), and each new cell must be
+    reachable with the upstream bridges standing; this hop's passage must work with the upstream
+    bridges standing, and as each of them leaves. The bridges leave once every other upstream
+    Catom is through: by then the waiting ones have left their sources.
     """
 
     task: StreamTask
@@ -371,13 +373,15 @@ class Upstream:
     downstream: StreamTask
     rule: str = DEFAULT_RULE
     no_pivot: frozenset[Cell] = frozenset()
+    waiting: tuple[Cell, ...] = ()
 
     @property
     def region(self) -> frozenset[Cell]:
         return self.task.region
 
     def key(self, origin: Cell) -> tuple:
-        return ("upstream", _relative([self.task.entry or self.task.origin, *self.parked], origin), self.passing)
+        cells = [self.task.entry or self.task.origin, *self.parked]
+        return ("upstream", _relative(cells, origin), self.passing, _relative(self.waiting, origin))
 
     def __call__(
         self, phase: Phase, states: StateArray, taken: Cell | None, bridges: tuple[Cell, ...], budget: Budget
@@ -405,12 +409,16 @@ class Upstream:
                     return False
             if self.passing and up.entry is not None and not reaches(up.entry, up.exit, up, stream=True):
                 return False
+            for cell in self.waiting:
+                states.set(cell, EMPTY)
             for cell in self.parked:  # each leaves in turn, the later ones still standing
                 states.set(cell, EMPTY)
                 if not reaches(cell, up.exit, up):
                     return False
             if phase is Phase.PASSING and taken is None and down.exit is not None:
                 for k in range(len(self.parked) + 1):
+                    for cell in self.waiting:
+                        states.set(cell, OCCUPIED if k == 0 else EMPTY)
                     for j, cell in enumerate(self.parked):
                         states.set(cell, OCCUPIED if j >= k else EMPTY)
                     if not reaches(down.entry, down.exit, down, stream=True):
@@ -419,6 +427,8 @@ class Upstream:
         finally:
             for cell in self.parked:
                 states.set(cell, EMPTY)
+            for cell in self.waiting:
+                states.set(cell, OCCUPIED)
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,8 @@ import pytest
 
 from catomnav.modules.reconfiguration import FROM_PORE, ROOM, TO_PORE, ReconfigurationSetup, box_cells
 from catomnav.planner.build_order import (
+    Budget,
+    Phase,
     PlanCache,
     StreamTask,
     Upstream,
@@ -161,6 +163,31 @@ def test_an_upstream_check_refuses_a_cell_that_closes_the_way_of_the_hop_before(
         states.set(bridge, OCCUPIED)
         assert before.exit in reachable(states, motion_rules(), before.entry, before.region)  # type: ignore[arg-type]
     assert all(b in after.region for b in found.bridges)
+
+
+def test_an_upstream_bridge_held_by_catoms_still_on_their_sources_may_leave_once_they_are_through():
+    """The hop before unwinds its bridges after its other Catoms: those still on their sources are gone by then.
+
+    Here the first bridge has no motion while the source beside it stands; without it, both bridges
+    reach the upstream exit in one motion each.
+    """
+    bridge, other_bridge, source, exit_ = (4, 4, 4), (3, 4, 5), (4, 4, 3), (4, 3, 5)
+    cells = [bridge, (3, 3, 5), source, other_bridge, (4, 3, 4)]
+    states = World((8, 8, 8), [Module(i, c) for i, c in enumerate(cells)]).states
+    region = frozenset((x, y, z) for x in range(1, 7) for y in range(1, 7) for z in range(1, 7))
+    before = StreamTask((4, 4, 4), region, sources=(source,), exit=exit_, count=1)
+    after = StreamTask((4, 4, 4), region, entry=exit_, exit=(2, 2, 2), count=1)
+    for cell in (bridge, other_bridge):
+        states.set(cell, EMPTY)  # the check stands them where they matter
+    found = states.flat.copy()
+
+    def check(waiting: tuple[tuple[int, int, int], ...]) -> bool:
+        upstream = Upstream(before, (bridge, other_bridge), True, after, waiting=waiting)
+        return upstream(Phase.PLACING, states, None, (), Budget(1000))
+
+    assert not check(())  # read as standing for good, the source walls the first bridge in
+    assert check((source,))
+    assert (states.flat == found).all()
 
 
 @pytest.mark.parametrize("escape", [False, True])
