@@ -398,6 +398,7 @@ class Upstream:
                 return goal in reachable_stream(states, rules, start, task.region, self.no_pivot)
             return goal in _MEMO.reach(states, rules, start, task.region, False, self.no_pivot)
 
+        waiting = {cell: states.get(cell) for cell in self.waiting}  # put back as found, whatever stood there
         for cell in self.parked:
             states.set(cell, OCCUPIED)
         try:
@@ -409,7 +410,7 @@ class Upstream:
                     return False
             if self.passing and up.entry is not None and not reaches(up.entry, up.exit, up, stream=True):
                 return False
-            for cell in self.waiting:
+            for cell in waiting:
                 states.set(cell, EMPTY)
             for cell in self.parked:  # each leaves in turn, the later ones still standing
                 states.set(cell, EMPTY)
@@ -417,8 +418,8 @@ class Upstream:
                     return False
             if phase is Phase.PASSING and taken is None and down.exit is not None:
                 for k in range(len(self.parked) + 1):
-                    for cell in self.waiting:
-                        states.set(cell, OCCUPIED if k == 0 else EMPTY)
+                    for cell, state in waiting.items():
+                        states.set(cell, state if k == 0 else EMPTY)
                     for j, cell in enumerate(self.parked):
                         states.set(cell, OCCUPIED if j >= k else EMPTY)
                     if not reaches(down.entry, down.exit, down, stream=True):
@@ -427,8 +428,8 @@ class Upstream:
         finally:
             for cell in self.parked:
                 states.set(cell, EMPTY)
-            for cell in self.waiting:
-                states.set(cell, OCCUPIED)
+            for cell, state in waiting.items():
+                states.set(cell, state)
 
 
 @dataclass(frozen=True)

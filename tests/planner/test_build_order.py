@@ -188,6 +188,10 @@ def test_an_upstream_bridge_held_by_catoms_still_on_their_sources_may_leave_once
     assert not check(())  # read as standing for good, the source walls the first bridge in
     assert check((source,))
     assert (states.flat == found).all()
+    states.set(source, EMPTY)  # a waiting cell found empty is left empty
+    empty = states.flat.copy()
+    check((source,))
+    assert (states.flat == empty).all()
 
 
 @pytest.mark.parametrize("escape", [False, True])
