@@ -68,6 +68,9 @@ from .navigator import Navigator, Policy
 METHODS = ("rl", "astar")
 STRIDE = 64  # step code of an order: see ``step_code``
 CLEAR = 32
+HOLD = 16  # added to a slot: hold two motions short of the goal until told again
+IN_FLIGHT = 2  # Catoms of one segment on their way at once, at most
+MOVER_MEMORY = 40  # a unit-mate seen moving within this many rounds with motions may still be on its way
 MAX_PATH = 128  # longest MM path a step code can describe
 FROM_PORE, TO_PORE = 1, 2  # a segment starts from / ends on the filling cells of its first / last MM
 EVERY_ROOM = 4  # a segment borrows all of its ``rooms`` at once
@@ -405,8 +408,9 @@ class _Hop:
     parked: dict[Cell, int] = field(default_factory=dict)  # bridge cell -> Catom parked there
     unwound: int = 0  # bridges told to leave
     done: int = 0  # Catoms that reached the demand (exit or final cell)
-    in_flight: bool = False  # a Catom of this segment is on its way (one at a time: the plan was checked so)
-    clear: bool = True  # ... and is far enough from the entry for the next one to come
+    flying: set[int] = field(default_factory=set)  # slots of the Catoms of this segment on their way
+    holding: list[tuple[int, int]] = field(default_factory=list)  # (Catom, slot) told to hold short of the exit
+    unclear: set[int] = field(default_factory=set)  # ... of those, the ones not yet two motions from the entry
     failed: int = -1  # sensing version at which the last search failed
     backoff: int = 1  # versions to wait before searching again (doubles on each failure)
 
@@ -422,6 +426,21 @@ class _Hop:
     @property
     def finished(self) -> bool:
         return self.done == self.task.count
+
+    @property
+    def clear(self) -> bool:
+        """The entry is free for the next Catom to come: no Catom of this segment is near it on its way out."""
+        return not self.unclear
+
+    def may_follow(self) -> bool:
+        """Whether the next Catom may start behind those on their way (it then holds short of the exit).
+
+        Only Catoms passing through to the exit follow each other, at most ``IN_FLIGHT`` at once, each
+        starting once the one before is clear of the entry: bridges and builders go one at a time, as
+        their plan was checked.
+        """
+        passes = self.task.entry is not None and self.task.exit is not None and self.n_bridges <= self.started < self.task.count
+        return passes and len(self.flying) < IN_FLIGHT and not self.unclear and all(f >= self.n_bridges for f in self.flying)
 
     @property
     def flags(self) -> int:
@@ -598,22 +617,39 @@ class UnitLeader:
                     actions += self._request(self.path[after.a : after.b + 1])
             after = self.hops[i + 1] if i + 1 < len(self.hops) else None
             exit_taken = after is not None and (bool(after.queue) or not after.clear)
-            if hop.plan is not None and not hop.in_flight and not exit_taken:  # one at a time, towards a free exit
-                if hop.started < hop.task.count and (hop.task.sources or hop.queue):
-                    actions.append(self._order_start(i))
-                elif hop.through and hop.unwound < hop.n_bridges:
-                    actions.append(self._order_unwind(i))
+            if hop.plan is not None:
+                actions += self._release_holding(i, exit_taken)
+                can_start = hop.started < hop.task.count and (bool(hop.task.sources) or bool(hop.queue))
+                if can_start and (hop.flying or exit_taken) and hop.may_follow():
+                    actions.append(self._order_start(i, hold=True))
+                elif not hop.flying and not exit_taken:  # alone, towards a free exit
+                    if can_start:
+                        actions.append(self._order_start(i))
+                    elif hop.through and hop.unwound < hop.n_bridges:
+                        actions.append(self._order_unwind(i))
             i += 1
         return actions
 
-    def _order_start(self, i: int) -> Order:
-        """The order of the next Catom to start segment ``i``: the next source cell of the plan, or the next arrival."""
+    def _release_holding(self, i: int, exit_taken: bool) -> list[Action]:
+        """Let the first Catom holding short of segment ``i``'s exit go on, once every one before it is there and gone."""
+        hop = self.hops[i]
+        if not hop.holding or exit_taken or min(hop.flying) != hop.holding[0][1]:
+            return []
+        catom, slot = hop.holding.pop(0)
+        return [Order(catom, hop.step(slot), hop.plan.goal_of(slot, hop.task))]  # type: ignore[union-attr]
+
+    def _order_start(self, i: int, hold: bool = False) -> Order:
+        """The order of the next Catom to start segment ``i``: the next source cell of the plan, or the next arrival.
+
+        With ``hold``, it stops two motions short of the exit until it is told again (``_release_holding``).
+        """
         hop = self.hops[i]
         assert hop.plan is not None
         slot = hop.started
         hop.started += 1
-        hop.in_flight = True
-        hop.clear = bool(hop.task.sources)
+        hop.flying.add(slot)
+        if not hop.task.sources:
+            hop.unclear.add(slot)
         if hop.a == 0:
             catom = self.unit.members[self.unit.cells.index(hop.plan.sources[slot])]
         elif hop.task.sources:
@@ -621,7 +657,9 @@ class UnitLeader:
             del self.settled[catom]
         else:
             catom = hop.queue.pop(0)
-        return Order(catom, hop.step(slot), hop.plan.goal_of(slot, hop.task))
+        if hold:
+            hop.holding.append((catom, slot))
+        return Order(catom, hop.step(slot) + (HOLD if hold else 0), hop.plan.goal_of(slot, hop.task))
 
     def _order_unwind(self, i: int) -> Order:
         hop = self.hops[i]
@@ -629,7 +667,7 @@ class UnitLeader:
         bridge = hop.plan.unwind[hop.unwound]
         catom = hop.parked[bridge]
         del self.settled[catom]
-        hop.in_flight = True
+        hop.flying.add(hop.task.count + hop.unwound)
         order = Order(catom, hop.step(hop.task.count + hop.unwound), hop.plan.unwind_goal(bridge, hop.task))
         hop.unwound += 1
         return order
@@ -642,10 +680,10 @@ class UnitLeader:
         plan, task = hop.plan, hop.task
         assert plan is not None
         if slot >= CLEAR:
-            hop.clear = True
+            hop.unclear.discard(slot - CLEAR)
             return self.advance()
-        hop.in_flight = False
-        hop.clear = True
+        hop.flying.discard(slot)
+        hop.unclear.discard(slot)
         actions: list[Action] = []
         if slot < hop.n_bridges:
             hop.parked[plan.bridges[slot]] = catom
@@ -707,6 +745,7 @@ class _Leg:
     policy: bool = False  # the policy drives this leg (until it fails)
     trail: list[Cell] = field(default_factory=list)  # cells of this leg so far, the current one last
     stuck: int = 0  # rounds in a row without a way
+    held: bool = False  # hold two motions short of the goal until the leader says go on
     pause: int = 0  # rounds to stay put after giving way
 
 
@@ -747,6 +786,7 @@ class ReconfigurationCatom(Catom):
         self.fallbacks = 0  # ... and A* had to finish
         self.decisions = 0  # views the policy chose on
         self.forced = 0  # motions of policy legs with one way on, made without asking the neighbours or the policy
+        self.seen: dict[int, tuple[Cell, int]] = {}  # unit-mate -> where it was last seen, and when it got there
         self._handlers.update(
             {
                 Coordinate: self.on_coordinate,
@@ -847,12 +887,20 @@ class ReconfigurationCatom(Catom):
 
     # --- going somewhere -------------------------------------------------------------------
     def _start_leg(self, step: int, goal: Cell) -> None:
+        """Go to ``goal``; or, told again the step it holds on, go on to it."""
         assert self.unit is not None and self.cell is not None
         a, b, flags, slot = decode_step(step)
+        held = HOLD <= slot < CLEAR
+        if held:
+            slot -= HOLD
+            step = step_code(a, b, slot, flags)
+        if self.leg is not None and self.leg.step == step:
+            self.leg.held = False
+            return
         task = self.setup.task(self.unit, a, b, flags)
         at_entry = task.entry is not None and self.cell == task.entry and slot < task.count
         followed = at_entry and slot < task.count - 1
-        self.leg = _Leg(step, goal, task.region, task.entry if followed else None, cleared=not at_entry, trail=[self.cell])
+        self.leg = _Leg(step, goal, task.region, task.entry if followed else None, cleared=not at_entry, trail=[self.cell], held=held)
         if self.cell == goal:
             self._arrive()
         elif self.setup.method == "rl" and self.policy is not None:
@@ -866,9 +914,45 @@ class ReconfigurationCatom(Catom):
         self.navigator = None
         self._tell_leader(leg.step)
 
+    def _holding(self) -> bool:
+        """Held, and one more motion could bring it nearer the goal, or a unit-mate on its way, than two motions.
+
+        A follower keeps its distance to the Catoms ahead of it (else, on a narrow way, it can take
+        the cell the one ahead needs, seen on ltoc) and to the exit, which the one ahead leaves.
+        """
+        leg = self.leg
+        if leg is None or not leg.held or self.cell is None:
+            return False
+        here = world_position(self.cell, 1.0)
+        return any(math.dist(here, world_position(c, 1.0)) < CLEAR_DISTANCE + 1.0 for c in (leg.goal, *self._movers(leg)))
+
+    def _movers(self, leg: _Leg) -> list[Cell]:
+        """Where the unit-mates in the leg's region are that moved in the last ``MOVER_MEMORY`` rounds with motions."""
+        world, unit_of, now = self.sensing.world, self.setup.unit_of, self.sensing.version
+        out = []
+        for cell in leg.region:
+            mate = world.module_at(cell)
+            if mate is None or mate == self.node_id or unit_of.get(mate) != self.unit:
+                continue
+            seen = self.seen.get(mate)
+            if seen is None or seen[0] != cell:
+                self.seen[mate] = (cell, now if seen is not None else -MOVER_MEMORY)
+            if now - self.seen[mate][1] < MOVER_MEMORY:
+                out.append(cell)
+        return out
+
+    def _next_decision(self) -> None:
+        if self._holding():
+            self.moving = False  # ``_go`` asks again every round until the leader says go on
+            return
+        super()._next_decision()
+
     def _go(self) -> None:
         leg = self.leg
         assert leg is not None and self.cell is not None
+        if self._holding():
+            return
+        self._movers(leg)  # keeps watching who moves, for when it holds
         if leg.policy and self.navigator is None:
             budget = RL_SLACK * math.ceil(math.dist(world_position(self.cell, 1.0), world_position(leg.goal, 1.0))) + RL_EXTRA
             self.navigator = Navigator(self.policy, self.cell, leg.goal, budget, self.setup.rule, allowed=leg.region)
