@@ -439,7 +439,8 @@ class _Hop:
         starting once the one before is clear of the entry: bridges and builders go one at a time, as
         their plan was checked.
         """
-        passes = self.task.entry is not None and self.task.exit is not None and self.n_bridges <= self.started < self.task.count
+        task = self.task
+        passes = task.entry is not None and task.exit is not None and self.n_bridges <= self.started < task.count
         return passes and len(self.flying) < IN_FLIGHT and not self.unclear and all(f >= self.n_bridges for f in self.flying)
 
     @property
@@ -900,7 +901,8 @@ class ReconfigurationCatom(Catom):
         task = self.setup.task(self.unit, a, b, flags)
         at_entry = task.entry is not None and self.cell == task.entry and slot < task.count
         followed = at_entry and slot < task.count - 1
-        self.leg = _Leg(step, goal, task.region, task.entry if followed else None, cleared=not at_entry, trail=[self.cell], held=held)
+        refill = task.entry if followed else None
+        self.leg = _Leg(step, goal, task.region, refill, cleared=not at_entry, trail=[self.cell], held=held)
         if self.cell == goal:
             self._arrive()
         elif self.setup.method == "rl" and self.policy is not None:

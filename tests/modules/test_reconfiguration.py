@@ -13,6 +13,7 @@ from catomnav.modules.reconfiguration import (
     YIELD_AFTER,
     LightKeeper,
     ReconfigurationCatom,
+    UnitLeader,
     ReconfigurationSetup,
     box_cells,
     decode_step,
@@ -221,6 +222,31 @@ def test_a_hop_without_a_plan_borrows_every_room_then_parks_then_borrows_each_ro
     every = asked[1].region
     assert every > asked[0].region and all(t.region < every for t in asked[-n_rooms:])
     assert len({t.region for t in asked[-n_rooms:]}) == n_rooms  # a new room each time
+
+
+def test_catoms_passing_through_a_hop_follow_each_other_and_reach_its_exit_in_order(monkeypatch):
+    most_flying, reached = 0, {}
+    order_start, on_reached = UnitLeader._order_start, UnitLeader.on_reached
+
+    def counting_start(self, i, hold=False):
+        nonlocal most_flying
+        order = order_start(self, i, hold)
+        most_flying = max(most_flying, len(self.hops[i].flying))
+        return order
+
+    def recording(self, catom, step):
+        a, b, _, slot = decode_step(step)
+        hop = next(h for h in self.hops if (h.a, h.b) == (a, b))
+        if hop.task.exit is not None and hop.n_bridges <= slot < hop.task.count:
+            reached.setdefault((self.index, a), []).append(slot)
+        return on_reached(self, catom, step)
+
+    monkeypatch.setattr(UnitLeader, "_order_start", counting_start)
+    monkeypatch.setattr(UnitLeader, "on_reached", recording)
+    result = run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", verify=True))
+    assert result.success and result.collisions == 0 and result.connected
+    assert most_flying == 2  # a follower set out while the one ahead was on its way
+    assert reached and all(slots == sorted(slots) for slots in reached.values())  # it held until that one was there
 
 
 def _comparable(result) -> tuple:
