@@ -22,7 +22,9 @@ to. The distributed half runs in three roles, one :class:`ReconfigurationCatom` 
 
 Sensing: a Catom planning with A* (a leader, or a unit Catom on an ``astar`` leg) reads the current
 occupancy of the cells around its hop from the :class:`Sensing` it is given, as the A* baselines
-do; faults it learns only from the world's denials. Messages are handled in batches (what reached
+do; a follower (a Catom that set out behind another of its unit) also reads which of its
+unit-mates stand where, to keep its distance from those on their way, as a Catom giving way reads
+who stands next to it; faults it learns only from the world's denials. Messages are handled in batches (what reached
 a Catom at the start of a round, then each wave of answers within it), sorted by sender, so a run
 gives the same result whatever order a transport delivers a batch in.
 """
@@ -409,8 +411,8 @@ class _Hop:
     unwound: int = 0  # bridges told to leave
     done: int = 0  # Catoms that reached the demand (exit or final cell)
     flying: set[int] = field(default_factory=set)  # slots of the Catoms of this segment on their way
-    holding: list[tuple[int, int]] = field(default_factory=list)  # (Catom, slot) told to hold short of the exit
     unclear: set[int] = field(default_factory=set)  # ... of those, the ones not yet two motions from the entry
+    holding: list[tuple[int, int]] = field(default_factory=list)  # (Catom, slot) told to hold short of the exit
     failed: int = -1  # sensing version at which the last search failed
     backoff: int = 1  # versions to wait before searching again (doubles on each failure)
 
@@ -469,10 +471,14 @@ class UnitLeader:
     """Walks unit ``index`` along its MM path, segment by segment; every method returns the actions to take.
 
     Catoms stream through each hop one after the other, the first ones parking as bridges when the
-    plan says so. When a hop finds no such plan (typically: its bridges and those of the next hop
-    cannot stand together while Catoms still come through), it tries its other :func:`placements`
-    in turn: borrowing the free MMs beside it (rooms, under their lights), or parking the unit on
-    the filling cells of the next MM and making the next hop from there once all ten are in.
+    plan says so; those that only pass through to the exit follow each other two at a time, the
+    second setting out once the first is clear of the entry and holding two motions short of the
+    exit until the first has been taken on and is clear of it (the plan was checked for one at a
+    time; the hold keeps the exit's neighbourhood as that check saw it). When a hop finds no such
+    plan (typically: its bridges and those of the next hop cannot stand together while Catoms still
+    come through), it tries its other :func:`placements` in turn: borrowing the free MMs beside it
+    (rooms, under their lights), or parking the unit on the filling cells of the next MM and making
+    the next hop from there once all ten are in.
     Lights are asked for one at a time, in path order (a grant always answers the one request
     out): the first hop's at the start, the next hop's once a hop has its plan.
     """
