@@ -51,6 +51,7 @@ from .sim.world_authority import RoundAuthority, is_connected
 TRANSPORTS = ("memory", "zenoh")
 FAULT_KINDS = ("connector", "module", "cell")
 STALL_ROUNDS = 150
+LIVELOCK_ROUNDS = 5 * STALL_ROUNDS  # Catoms moving all that time without one reaching its cell: going round in circles
 MESSAGE_HOPS = 8  # a round's module-to-module messages are answered within it, up to this many hops deep
 PROGRESS_EVERY = 10  # rounds
 
@@ -103,9 +104,13 @@ class Stall:
     round: int
     deadlock: Deadlock | None
     waiting: tuple[str, ...]
+    livelock: bool = False  # Catoms kept moving, but none reached the cell it was sent to
 
     def __str__(self) -> str:
-        head = f"no Catom moved for the last rounds (stopped at round {self.round})"
+        if self.livelock:
+            head = f"Catoms kept moving, none reaching its cell, for {LIVELOCK_ROUNDS} rounds (stopped at round {self.round})"
+        else:
+            head = f"no Catom moved for the last rounds (stopped at round {self.round})"
         body = [str(self.deadlock)] if self.deadlock else []
         return "; ".join([head, *body, *self.waiting[:8]])
 
@@ -304,6 +309,7 @@ class Reconfiguration:
         stall: Stall | None = None
         quiet = 0
         rounds = 0
+        arrivals, arrived_at = 0, 0  # legs ended so far, and the round the last one did
         while not all(leader.finished for leader in leaders) and rounds < config.max_rounds:
             rounds += 1
             delivery.deliver_modules()
@@ -325,12 +331,18 @@ class Reconfiguration:
             if quiet >= config.stall_rounds:
                 stall = self._stall(rounds - quiet)
                 break
+            ended = sum(c.arrivals for c in catoms)
+            if ended != arrivals:
+                arrivals, arrived_at = ended, rounds
+            elif rounds - arrived_at >= LIVELOCK_ROUNDS:
+                stall = self._stall(rounds, livelock=True)
+                break
             if progress is not None and rounds % PROGRESS_EVERY == 0:
                 progress(rounds, sum(leader.finished for leader in leaders), len(leaders))
         else:
             if not all(leader.finished for leader in leaders):
-                stall = self._stall(rounds)
-        time_steps = rounds - quiet if stall else rounds
+                stall = self._stall(rounds - quiet)
+        time_steps = stall.round if stall else rounds
         tally = authority.tally
         return ReconfigureResult(
             scenario=scenario.name,
@@ -357,7 +369,7 @@ class Reconfiguration:
             wall_s=time.perf_counter() - began,
         )
 
-    def _stall(self, at: int) -> Stall:
+    def _stall(self, at: int, livelock: bool = False) -> Stall:
         keeper = next((c.keeper for c in self.catoms if c.keeper is not None), None)
         deadlock = deadlock_in(keeper.wait_links()) if keeper is not None else None
         waiting = [w for c in self.catoms if c.leader is not None for w in c.leader.waiting()]
@@ -368,7 +380,7 @@ class Reconfiguration:
         ]
         blocked_by_light = [w for w in waiting if "waits for the light" in w]
         under_way = [w for w in waiting if "waits for the light" not in w]
-        return Stall(at, deadlock, tuple(under_way + stuck + blocked_by_light))  # the cause first, those it holds up after
+        return Stall(at, deadlock, tuple(under_way + stuck + blocked_by_light), livelock)  # the cause first, then who waits
 
 
 def run_reconfiguration(config: ReconfigureConfig) -> ReconfigureResult:

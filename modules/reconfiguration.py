@@ -793,6 +793,7 @@ class ReconfigurationCatom(Catom):
         self.fallbacks = 0  # ... and A* had to finish
         self.decisions = 0  # views the policy chose on
         self.forced = 0  # motions of policy legs with one way on, made without asking the neighbours or the policy
+        self.arrivals = 0  # legs ended at their cell (a run whose Catoms move without any arriving is going in circles)
         self.seen: dict[int, tuple[Cell, int]] = {}  # unit-mate -> where it was last seen, and when it got there
         self._handlers.update(
             {
@@ -920,6 +921,7 @@ class ReconfigurationCatom(Catom):
         assert leg is not None
         self.leg = None
         self.navigator = None
+        self.arrivals += 1
         self._tell_leader(leg.step)
 
     def _holding(self) -> bool:

@@ -13,8 +13,8 @@ from catomnav.modules.reconfiguration import (
     YIELD_AFTER,
     LightKeeper,
     ReconfigurationCatom,
-    UnitLeader,
     ReconfigurationSetup,
+    UnitLeader,
     box_cells,
     decode_step,
     step_code,
@@ -23,7 +23,7 @@ from catomnav.modules.runtime import VirtualClock
 from catomnav.planner import build_order
 from catomnav.planner.maxflow import plan_two_stage
 from catomnav.planner.traffic_light import deadlock_in
-from catomnav.reconfigure import ReconfigureConfig, WorldSensing, run_reconfiguration
+from catomnav.reconfigure import LIVELOCK_ROUNDS, ReconfigureConfig, WorldSensing, run_reconfiguration
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
 from catomnav.sim.world_authority import contacts_message
 
@@ -202,6 +202,14 @@ def test_a_unit_that_finds_no_placement_stops_the_run_with_a_report_not_a_hang(m
     result = run_reconfiguration(ReconfigureConfig(scenario="move-one-step", stall_rounds=100))  # rooms tried too
     assert not result.success and result.deadlock and result.units_moved == 0
     assert result.stall is not None and "no placement found" in str(result.stall)
+
+
+def test_catoms_going_round_in_circles_stop_the_run_with_a_report_not_fifty_thousand_rounds():
+    # two dead modules close unit 0's way on ltoc1: its Catoms step back and forth, none arriving
+    result = run_reconfiguration(ReconfigureConfig(scenario="ltoc1", faults=2, kind="module"))
+    assert not result.success and result.deadlock and result.stall is not None
+    assert result.stall.livelock and "none reaching its cell" in str(result.stall)
+    assert result.time_steps < 2 * LIVELOCK_ROUNDS
 
 
 def test_a_hop_without_a_plan_borrows_every_room_then_parks_then_borrows_each_room(monkeypatch):
