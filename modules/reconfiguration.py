@@ -109,8 +109,9 @@ def direction_name(a: MMCoord, b: MMCoord) -> str:
 
 def step_code(a: int, b: int, slot: int, flags: int = 0) -> int:
     """Slot ``slot`` of the segment from ``path[a]`` to ``path[b]`` (``flags``: ``FROM_PORE | TO_PORE | EVERY_ROOM``, plus
-    the room times ``ROOM``): the slot-th Catom to start it, ``count + i`` for the i-th bridge to leave, plus ``CLEAR`` for
-    "clear of the entry"."""
+    the room times ``ROOM``): the slot-th Catom to start it, ``count + i`` for the i-th bridge to leave, plus ``HOLD`` for
+    "hold short of it until told again", plus ``CLEAR`` for "clear of the entry"."""
+    assert slot < STRIDE
     return ((a * MAX_PATH + b) * FLAGS + flags) * STRIDE + slot
 
 
@@ -451,6 +452,7 @@ class _Hop:
         return (FROM_PORE if self.from_pore else 0) | self.placements[self.tried]
 
     def step(self, slot: int) -> int:
+        assert slot < HOLD  # ten Catoms and at most MAX_BRIDGES bridges leaving
         return step_code(self.a, self.b, slot, self.flags)
 
 
