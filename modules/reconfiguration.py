@@ -24,9 +24,9 @@ Sensing: a Catom planning with A* (a leader, or a unit Catom on an ``astar`` leg
 occupancy of the cells around its hop from the :class:`Sensing` it is given, as the A* baselines
 do; a follower (a Catom that set out behind another of its unit) also reads which of its
 unit-mates stand where, to keep its distance from those on their way, as a Catom giving way reads
-who stands next to it; faults it learns only from the world's denials. Messages are handled in batches (what reached
-a Catom at the start of a round, then each wave of answers within it), sorted by sender, so a run
-gives the same result whatever order a transport delivers a batch in.
+who stands next to it; faults it learns only from the world's denials. Messages are handled in
+batches (what reached a Catom at the start of a round, then each wave of answers within it),
+sorted by sender, so a run gives the same result whatever order a transport delivers a batch in.
 """
 
 from __future__ import annotations
@@ -797,6 +797,7 @@ class ReconfigurationCatom(Catom):
         self.forced = 0  # motions of policy legs with one way on, made without asking the neighbours or the policy
         self.arrivals = 0  # legs ended at their cell (a run whose Catoms move without any arriving is going in circles)
         self.seen: dict[int, tuple[Cell, int]] = {}  # unit-mate -> where it was last seen, and when it got there
+        self._watched: tuple[int, int, list[Cell]] | None = None  # (sensing version, leg step, movers) last looked up
         self._handlers.update(
             {
                 Coordinate: self.on_coordinate,
@@ -939,8 +940,14 @@ class ReconfigurationCatom(Catom):
         return any(math.dist(here, world_position(c, 1.0)) < CLEAR_DISTANCE + 1.0 for c in (leg.goal, *self._movers(leg)))
 
     def _movers(self, leg: _Leg) -> list[Cell]:
-        """Where the unit-mates in the leg's region are that moved in the last ``MOVER_MEMORY`` rounds with motions."""
+        """Where the unit-mates in the leg's region are that moved in the last ``MOVER_MEMORY`` rounds with motions.
+
+        Looked up once per round and leg (the occupancy changes only between rounds), however many
+        times the Catom asks itself whether to hold.
+        """
         world, unit_of, now = self.sensing.world, self.setup.unit_of, self.sensing.version
+        if self._watched is not None and self._watched[:2] == (now, leg.step):
+            return self._watched[2]
         out = []
         for cell in leg.region:
             mate = world.module_at(cell)
@@ -951,6 +958,7 @@ class ReconfigurationCatom(Catom):
                 self.seen[mate] = (cell, now if seen is not None else -MOVER_MEMORY)
             if now - self.seen[mate][1] < MOVER_MEMORY:
                 out.append(cell)
+        self._watched = (now, leg.step, out)
         return out
 
     def _next_decision(self) -> None:
