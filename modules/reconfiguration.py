@@ -583,12 +583,18 @@ class UnitLeader:
         return self.path[hop.a : hop.b + 1] + self._rooms(i)
 
     def _fall_back(self, i: int) -> list[Action] | None:
-        """Segment ``i`` found no plan: move on to its next placement, or None when it tried them all."""
+        """Segment ``i`` found no plan: move on to its next placement, or None to search the same one again later.
+
+        The last placement is searched again and again, ever less often; once it waited the longest
+        (``MAX_BACKOFF``) and still has no plan, the segment starts over from the first: what closed
+        the others (another unit's Catoms passing by) may have gone meanwhile.
+        """
         hop = self.hops[i]
-        if hop.tried + 1 >= len(hop.placements):
+        last = hop.tried + 1 >= len(hop.placements)
+        if last and (hop.failed < self.sensing.version or hop.backoff < MAX_BACKOFF):
             return None
         before = self._rooms(i)
-        hop.tried += 1
+        hop.tried = 0 if last else hop.tried + 1
         self._retask(hop)
         after = self.hops[i + 1] if i + 1 < len(self.hops) else None
         parked = bool(hop.flags & TO_PORE)

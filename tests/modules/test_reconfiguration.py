@@ -9,6 +9,7 @@ from catomnav.messaging.rounds import MemoryRounds
 from catomnav.modules.reconfiguration import (
     CLEAR,
     FROM_PORE,
+    MAX_BACKOFF,
     TO_PORE,
     YIELD_AFTER,
     LightKeeper,
@@ -24,7 +25,9 @@ from catomnav.planner import build_order
 from catomnav.planner.maxflow import plan_two_stage
 from catomnav.planner.traffic_light import deadlock_in
 from catomnav.reconfigure import LIVELOCK_ROUNDS, ReconfigureConfig, WorldSensing, run_reconfiguration
+from catomnav.sim.motion_rules import EMPTY
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
+from catomnav.sim.world import Module
 from catomnav.sim.world_authority import contacts_message
 
 
@@ -230,6 +233,44 @@ def test_a_hop_without_a_plan_borrows_every_room_then_parks_then_borrows_each_ro
     every = asked[1].region
     assert every > asked[0].region and all(t.region < every for t in asked[-n_rooms:])
     assert len({t.region for t in asked[-n_rooms:]}) == n_rooms  # a new room each time
+
+
+def test_a_hop_whose_placements_all_failed_starts_over_from_the_first_once_the_way_opens(monkeypatch):
+    # As on humanoid3d: another unit's Catom closes every placement for a while; once it has gone,
+    # the first placement has a plan but the last one, where the search ended, still has none.
+    scenario = get_reconfiguration("move-one-step")
+    scaffold = scenario.initial_scaffold()
+    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
+    world = scaffold.world()
+    sensing = WorldSensing(world)
+    leader = UnitLeader(setup, 0, sensing, build_order.PlanCache(setup.rule))
+    hop = leader.hops[0]
+    passer = next(c for c in sorted(box_cells(setup.tiling, leader.path[1])) if not world.is_occupied(c))
+    closed_for_good = setup.task(0, 0, 1, hop.placements[-1])
+    plan_stream = build_order.plan_stream
+
+    def closed(states, task, **kwargs):
+        if task == closed_for_good or states.get(passer) != EMPTY:
+            return None
+        return plan_stream(states, task, **kwargs)
+
+    def answer_lights() -> None:
+        while leader.asked is not None:
+            leader.on_grant()
+
+    monkeypatch.setattr(build_order, "plan_stream", closed)
+    world.add(Module(10_000, passer))
+    leader.start()
+    answer_lights()
+    assert hop.plan is None and hop.tried == len(hop.placements) - 1
+    world.remove(10_000)
+    for _ in range(4 * MAX_BACKOFF):
+        if hop.plan is not None:
+            break
+        sensing.version += 1
+        leader.advance()
+        answer_lights()
+    assert hop.plan is not None and hop.tried == 0
 
 
 def test_catoms_passing_through_a_hop_follow_each_other_and_reach_its_exit_in_order(monkeypatch):
