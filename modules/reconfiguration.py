@@ -438,13 +438,19 @@ class _Hop:
     def may_follow(self) -> bool:
         """Whether the next Catom may start behind those on their way (it then holds short of the exit).
 
-        Only Catoms passing through to the exit follow each other, at most ``IN_FLIGHT`` at once, each
-        starting once the one before is clear of the entry: bridges and builders go one at a time, as
-        their plan was checked.
+        Only Catoms going to the exit follow each other, at most ``IN_FLIGHT`` at once, each starting
+        once the one before is clear of the entry, or of the pore cell it left. Catoms leaving the
+        source's frame go one at a time as far as the exit, the next setting out once the one before
+        is there: the plan checked that the frame holds with them gone in that order (one leaving
+        while the one before was still on its way closed that way on every small scenario). Bridges
+        and builders go one at a time, as their plan was checked.
         """
         task = self.task
-        passes = task.entry is not None and task.exit is not None and self.n_bridges <= self.started < task.count
-        return passes and len(self.flying) < IN_FLIGHT and not self.unclear and all(f >= self.n_bridges for f in self.flying)
+        if task.exit is None or not self.n_bridges <= self.started < task.count:
+            return False
+        if task.entry is None and not self.from_pore:
+            return not self.flying
+        return len(self.flying) < IN_FLIGHT and not self.unclear and all(f >= self.n_bridges for f in self.flying)
 
     @property
     def flags(self) -> int:
@@ -663,7 +669,7 @@ class UnitLeader:
         slot = hop.started
         hop.started += 1
         hop.flying.add(slot)
-        if not hop.task.sources:
+        if not hop.task.sources or hop.from_pore:
             hop.unclear.add(slot)
         if hop.a == 0:
             catom = self.unit.members[self.unit.cells.index(hop.plan.sources[slot])]
@@ -753,7 +759,8 @@ class _Leg:
     goal: Cell
     region: frozenset[Cell]
     refill: Cell | None = None  # the entry left behind, where the next Catom of the unit will arrive
-    cleared: bool = True  # told the leader it is clear of the entry (or need not)
+    clear_of: Cell | None = None  # the entry or pore cell to get two motions away from before the next Catom sets out
+    cleared: bool = True  # told the leader it is clear of ``clear_of`` (or need not)
     blocked: set[tuple[Cell, Cell]] = field(default_factory=set)  # motions a broken connector forbids (the world said so)
     path: list[Cell] | None = None
     tried: int = -1  # sensing version of the last failed path search
@@ -918,7 +925,9 @@ class ReconfigurationCatom(Catom):
         at_entry = task.entry is not None and self.cell == task.entry and slot < task.count
         followed = at_entry and slot < task.count - 1
         refill = task.entry if followed else None
-        self.leg = _Leg(step, goal, task.region, refill, cleared=not at_entry, trail=[self.cell], held=held)
+        from_pore = bool(flags & FROM_PORE) and slot < task.count
+        clear_of = task.entry if at_entry else self.cell if from_pore else None
+        self.leg = _Leg(step, goal, task.region, refill, clear_of, clear_of is None, trail=[self.cell], held=held)
         if self.cell == goal:
             self._arrive()
         elif self.setup.method == "rl" and self.policy is not None:
@@ -1165,9 +1174,9 @@ class ReconfigurationCatom(Catom):
         leg.trail.append(msg.cell)
         leg.stuck = 0
         if not leg.cleared and msg.cell != leg.goal:
-            a, b, flags, slot = decode_step(leg.step)
-            entry = self.setup.task(self.unit, a, b, flags).entry  # type: ignore[arg-type]
-            if math.dist(world_position(msg.cell, 1.0), world_position(entry, 1.0)) >= CLEAR_DISTANCE:  # type: ignore[arg-type]
+            assert leg.clear_of is not None
+            if math.dist(world_position(msg.cell, 1.0), world_position(leg.clear_of, 1.0)) >= CLEAR_DISTANCE:
+                a, b, flags, slot = decode_step(leg.step)
                 leg.cleared = True
                 self._tell_leader(step_code(a, b, slot + CLEAR, flags))
         if leg.policy and self.navigator is not None:

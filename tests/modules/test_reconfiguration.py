@@ -298,6 +298,22 @@ def test_catoms_passing_through_a_hop_follow_each_other_and_reach_its_exit_in_or
     assert reached and all(slots == sorted(slots) for slots in reached.values())  # it held until that one was there
 
 
+def test_catoms_leaving_the_source_frame_set_out_held_once_the_one_before_is_at_the_exit(monkeypatch):
+    held_starts: list[int] = []  # Catoms of the same source segment on their way when one set out held
+    order_start = UnitLeader._order_start
+
+    def recording(self, i, hold=False):
+        hop = self.hops[i]
+        if hold and hop.a == 0 and hop.task.exit is not None:
+            held_starts.append(len(hop.flying))
+        return order_start(self, i, hold)
+
+    monkeypatch.setattr(UnitLeader, "_order_start", recording)
+    result = run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", verify=True))
+    assert result.success and result.collisions == 0 and result.connected
+    assert held_starts and set(held_starts) == {0}
+
+
 def _comparable(result) -> tuple:
     messages = {k: v for k, v in result.messages.items() if k != "dropped"}  # Zenoh never sees a message to nobody
     return result.time_steps, result.motions, result.success, messages
