@@ -412,7 +412,7 @@ class _Hop:
     unwound: int = 0  # bridges told to leave
     done: int = 0  # Catoms that reached the demand (exit or final cell)
     flying: set[int] = field(default_factory=set)  # slots of the Catoms of this segment on their way
-    unclear: set[int] = field(default_factory=set)  # ... of those, the ones not yet two motions from the entry
+    unclear: set[int] = field(default_factory=set)  # ... of those, the ones not yet two motions from the entry (or pore cell)
     holding: list[tuple[int, int]] = field(default_factory=list)  # (Catom, slot) told to hold short of the exit
     failed: int = -1  # sensing version at which the last search failed
     backoff: int = 1  # versions to wait before searching again (doubles on each failure)
@@ -479,10 +479,11 @@ class UnitLeader:
     """Walks unit ``index`` along its MM path, segment by segment; every method returns the actions to take.
 
     Catoms stream through each hop one after the other, the first ones parking as bridges when the
-    plan says so; those that only pass through to the exit follow each other two at a time, the
-    second setting out once the first is clear of the entry and holding two motions short of the
-    exit until the first has been taken on and is clear of it (the plan was checked for one at a
-    time; the hold keeps the exit's neighbourhood as that check saw it). When a hop finds no such
+    plan says so; those that go to the exit from its entry or from a pore follow each other two at
+    a time, the second setting out once the first is clear of the entry (pore cell) and holding two
+    motions short of the exit until the first has been taken on and is clear of it (the plan was
+    checked for one at a time; the hold keeps the exit's neighbourhood as that check saw it); those
+    leaving the source frame set out, held, once the one before is at the exit. When a hop finds no such
     plan (typically: its bridges and those of the next hop cannot stand together while Catoms still
     come through), it tries its other :func:`placements` in turn: borrowing the free MMs beside it
     (rooms, under their lights), or parking the unit on the filling cells of the next MM and making
