@@ -592,9 +592,9 @@ class UnitLeader:
     def _fall_back(self, i: int) -> list[Action] | None:
         """Segment ``i`` found no plan: move on to its next placement, or None to search the same one again later.
 
-        The last placement is searched again and again, ever less often; once it waited the longest
-        (``MAX_BACKOFF``) and still has no plan, the segment starts over from the first: what closed
-        the others (another unit's Catoms passing by) may have gone meanwhile.
+        The last placement is searched again and again, ever less often; once its wait has grown to
+        the longest (``MAX_BACKOFF``) and it still has no plan, the segment starts over from the first:
+        what closed the others (another unit's Catoms passing by) may have gone meanwhile.
         """
         hop = self.hops[i]
         last = hop.tried + 1 >= len(hop.placements)
