@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Protocol
 
@@ -55,7 +55,17 @@ from ..messaging import (
     RunControl,
     Transport,
 )
-from ..planner.build_order import Check, Lookahead, PlanCache, StreamPlan, StreamTask, Upstream, cached_reach, shortest_path
+from ..planner.build_order import (
+    Check,
+    Lookahead,
+    PlanCache,
+    StreamPlan,
+    StreamTask,
+    Upstream,
+    cached_reach,
+    leaving_order,
+    shortest_path,
+)
 from ..planner.maxflow import MoveKind, ReconfigurationPlan, UnitMove, keeps_connected, mm_neighbours
 from ..planner.traffic_light import LightCoordinator, WaitLink
 from ..sim.faults import NO_FAULTS
@@ -686,6 +696,8 @@ class UnitLeader:
     def _order_unwind(self, i: int) -> Order:
         hop = self.hops[i]
         assert hop.plan is not None
+        if hop.unwound == 0:
+            hop.plan = self._unwind_order(i)
         bridge = hop.plan.unwind[hop.unwound]
         catom = hop.parked[bridge]
         del self.settled[catom]
@@ -693,6 +705,24 @@ class UnitLeader:
         order = Order(catom, hop.step(hop.task.count + hop.unwound), hop.plan.unwind_goal(bridge, hop.task))
         hop.unwound += 1
         return order
+
+    def _unwind_order(self, i: int) -> StreamPlan:
+        """Segment ``i``'s plan, its bridges in an order in which each still gets to the exit on the occupancy of the moment.
+
+        The plan's order was checked when the segment started; the occupancy around it changes
+        meanwhile (other units build MMs beside it), and an order that worked then can leave a
+        bridge with no way out (seen on humanoid3d: a unit's last bridge stood with no motion at
+        all, its new MM one Catom short). The plan's order is kept while it works, or if none does.
+        """
+        hop = self.hops[i]
+        plan, task = hop.plan, hop.task
+        assert plan is not None
+        if task.exit is None or len(plan.unwind) < 2:
+            return plan
+        states = self.sensing.world.states.copy()
+        no_pivot = self.setup.transient(self.sensing.world, self.index, self.granted)
+        order = leaving_order(states, motion_rules(self.setup.rule), plan.unwind, task.exit, task.region, no_pivot)
+        return plan if order is None else replace(plan, unwind=order)
 
     def on_reached(self, catom: int, step: int) -> list[Action]:
         """``catom`` is where step ``step`` sent it (or, for a slot past ``CLEAR``, two motions away from the entry)."""

@@ -765,6 +765,34 @@ class PlanCache:
         return found
 
 
+def leaving_order(
+    states: StateArray,
+    rules: MotionRules,
+    standing: Sequence[Cell],
+    goal: Cell,
+    region: frozenset[Cell],
+    no_pivot: frozenset[Cell] = frozenset(),
+) -> tuple[Cell, ...] | None:
+    """An order in which the Catoms ``standing`` each reach ``goal`` in turn, the later ones still standing, or None.
+
+    Tries ``standing``'s own order first, so an order that still works is kept. ``states`` is left as found.
+    """
+    if not standing:
+        return ()
+    for k, start in enumerate(standing):
+        if goal not in reachable(states, rules, start, region, no_pivot=no_pivot):
+            continue
+        before = states.get(start)
+        states.set(start, EMPTY)
+        try:
+            rest = leaving_order(states, rules, [*standing[:k], *standing[k + 1 :]], goal, region, no_pivot)
+        finally:
+            states.set(start, before)
+        if rest is not None:
+            return (start, *rest)
+    return None
+
+
 def replay_ok(states: StateArray, task: StreamTask, plan: StreamPlan, rule: str = DEFAULT_RULE) -> bool:
     """Whether ``plan`` runs on ``states`` one Catom at a time (a test oracle for :func:`plan_stream`)."""
     rules = motion_rules(rule)

@@ -13,6 +13,7 @@ from catomnav.modules.reconfiguration import (
     TO_PORE,
     YIELD_AFTER,
     LightKeeper,
+    Order,
     ReconfigurationCatom,
     ReconfigurationSetup,
     UnitLeader,
@@ -271,6 +272,43 @@ def test_a_hop_whose_placements_all_failed_starts_over_from_the_first_once_the_w
         leader.advance()
         answer_lights()
     assert hop.plan is not None and hop.tried == 0
+
+
+def test_the_leader_lets_its_bridges_leave_in_an_order_that_works_on_the_occupancy_of_the_moment():
+    # As on humanoid3d: after the plan, another unit's Catom arrives where the first bridge leaving
+    # would leave the second with no way out (the same cell as in the build order test).
+    scenario = get_reconfiguration("ltoc1")
+    scaffold = scenario.initial_scaffold()
+    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
+    world = scaffold.world()
+    leader = UnitLeader(setup, 1, WorldSensing(world), build_order.PlanCache(setup.rule))
+    hop = leader.hops[2]
+    states = world.states.copy()
+    for cell in setup.units[1].cells:
+        states.set(cell, EMPTY)
+    plan = build_order.plan_stream(states, hop.task)
+    assert plan is not None and len(plan.unwind) == 2
+    members = setup.units[1].members
+    for member in members:
+        world.remove(member)
+    for member, bridge in zip(members, plan.unwind, strict=False):
+        world.add(Module(member, bridge))
+        hop.parked[bridge] = member
+        leader.settled[member] = bridge
+    hop.plan, hop.started, hop.passed = plan, hop.task.count, hop.task.count - 2
+    leader.granted = set(leader.path[2:4])  # the hop holds its lights until its bridges are out
+
+    def first_to_leave() -> int:
+        orders = [a for a in leader.advance() if isinstance(a, Order)]
+        assert len(orders) == 1 and orders[0].cell == hop.task.exit
+        return orders[0].catom
+
+    assert first_to_leave() == hop.parked[plan.unwind[0]]  # the plan's order while it works
+    hop.plan, hop.unwound, hop.flying = plan, 0, set()
+    leader.settled[hop.parked[plan.unwind[0]]] = plan.unwind[0]
+    world.add(Module(10_000, (26, 20, 15)))
+    assert first_to_leave() == hop.parked[plan.unwind[1]]
+    assert hop.plan.unwind == plan.unwind[::-1]
 
 
 def test_catoms_passing_through_a_hop_follow_each_other_and_reach_its_exit_in_order(monkeypatch):

@@ -11,6 +11,7 @@ from catomnav.planner.build_order import (
     PlanCache,
     StreamTask,
     Upstream,
+    leaving_order,
     plan_stream,
     reachable,
     reachable_stream,
@@ -100,6 +101,28 @@ def test_the_first_bridge_is_the_cell_that_leaves_the_next_catom_the_fewest_moti
     first = reachable(states, rules, task.entry, task.region)
     options = [m for c in first if c not in (task.entry, task.exit) and (m := motions_with(c)) is not None]
     assert motions_with(found.bridges[0]) == min(options) == 5
+
+
+def test_bridges_whose_planned_order_a_newcomer_closed_leave_in_the_order_that_still_works():
+    """On ltoc1, unit 1's hop 2 -> 3 parks two bridges; a Catom arriving at (26, 20, 15) afterwards closes the
+    way of the first to leave while the second stands, and the second leaving first still lets both out."""
+    setup, world = _setup("ltoc1")
+    states = _without_unit(setup, world, 1)
+    task = setup.task(1, 2, 3)
+    found = plan_stream(states, task)
+    assert found is not None and found.unwind == ((27, 19, 16), (26, 19, 16))
+    assert task.exit is not None
+    rules = motion_rules()
+    for bridge in found.bridges:
+        states.set(bridge, OCCUPIED)
+    assert leaving_order(states, rules, found.unwind, task.exit, task.region) == found.unwind
+    states.set((26, 20, 15), OCCUPIED)
+    before = states.flat.copy()
+    first, second = found.unwind
+    assert task.exit not in reachable(states, rules, first, task.region)  # the planned order is closed
+    assert task.exit in reachable(states, rules, second, task.region)
+    assert leaving_order(states, rules, found.unwind, task.exit, task.region) == (second, first)
+    assert (states.flat == before).all()
 
 
 def test_a_dismantle_order_keeps_the_structure_in_one_piece_at_every_departure():
