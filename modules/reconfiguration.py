@@ -696,8 +696,7 @@ class UnitLeader:
     def _order_unwind(self, i: int) -> Order:
         hop = self.hops[i]
         assert hop.plan is not None
-        if hop.unwound == 0:
-            hop.plan = self._unwind_order(i)
+        hop.plan = self._unwind_order(i)
         bridge = hop.plan.unwind[hop.unwound]
         catom = hop.parked[bridge]
         del self.settled[catom]
@@ -707,7 +706,7 @@ class UnitLeader:
         return order
 
     def _unwind_order(self, i: int) -> StreamPlan:
-        """Segment ``i``'s plan, its bridges in an order in which each still gets to the exit on the occupancy of the moment.
+        """Segment ``i``'s plan, its standing bridges in an order in which each still gets to the exit, as things are now.
 
         The plan's order was checked when the segment started; the occupancy around it changes
         meanwhile (other units build MMs beside it), and an order that worked then can leave a
@@ -717,12 +716,13 @@ class UnitLeader:
         hop = self.hops[i]
         plan, task = hop.plan, hop.task
         assert plan is not None
-        if task.exit is None or len(plan.unwind) < 2:
+        standing = plan.unwind[hop.unwound :]
+        if task.exit is None or len(standing) < 2:
             return plan
         states = self.sensing.world.states.copy()
         no_pivot = self.setup.transient(self.sensing.world, self.index, self.granted)
-        order = leaving_order(states, motion_rules(self.setup.rule), plan.unwind, task.exit, task.region, no_pivot)
-        return plan if order is None else replace(plan, unwind=order)
+        order = leaving_order(states, motion_rules(self.setup.rule), standing, task.exit, task.region, no_pivot)
+        return plan if order is None else replace(plan, unwind=plan.unwind[: hop.unwound] + order)
 
     def on_reached(self, catom: int, step: int) -> list[Action]:
         """``catom`` is where step ``step`` sent it (or, for a slot past ``CLEAR``, two motions away from the entry)."""
