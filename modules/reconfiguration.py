@@ -719,9 +719,9 @@ class UnitLeader:
         standing = plan.unwind[hop.unwound :]
         if task.exit is None or len(standing) < 2:
             return plan
-        states = self.sensing.world.states.copy()
-        no_pivot = self.setup.transient(self.sensing.world, self.index, self.granted)
-        order = leaving_order(states, motion_rules(self.setup.rule), standing, task.exit, task.region, no_pivot)
+        world = self.sensing.world
+        no_pivot = self.setup.transient(world, self.index, self.granted)
+        order = leaving_order(world.states, motion_rules(self.setup.rule), standing, task.exit, task.region, no_pivot)
         return plan if order is None else replace(plan, unwind=plan.unwind[: hop.unwound] + order)
 
     def on_reached(self, catom: int, step: int) -> list[Action]:
