@@ -27,7 +27,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
-from functools import cache
+from functools import cache, cached_property
 from typing import Protocol
 
 import numpy as np
@@ -438,7 +438,10 @@ class Lookahead:
 
     A hop's bridges may stand in the next MM's box, where they can close the next hop's way; so
     once a candidate plan is complete, the next hop is searched with its bridges standing as the
-    next hop's :class:`Upstream` (within ``budget``, paid from the outer search's).
+    next hop's :class:`Upstream` (within ``budget``, paid from the outer search's). Catoms in
+    ``no_pivot`` that stand in the next hop's region only are taken out for that search: they are
+    other units' Catoms on their way through the MMs ahead, gone once the unit is let in there (one
+    standing on the next exit would otherwise rule out every streaming plan of this hop).
     """
 
     task: StreamTask
@@ -452,8 +455,14 @@ class Lookahead:
     def region(self) -> frozenset[Cell]:
         return self.after.region | (self.inner.region if self.inner else frozenset())
 
+    @cached_property
+    def gone(self) -> tuple[Cell, ...]:
+        """The cells of :attr:`no_pivot` in the next hop's region and not in this one's."""
+        return tuple(sorted(c for c in self.no_pivot if c in self.after.region and c not in self.task.region))
+
     def key(self, origin: Cell) -> tuple:
-        return ("lookahead", _relative([self.after.origin], origin), self.inner.key(origin) if self.inner else ())
+        inner = self.inner.key(origin) if self.inner else ()
+        return ("lookahead", _relative([self.after.origin], origin), _relative(self.gone, origin), inner)
 
     def __call__(
         self, phase: Phase, states: StateArray, taken: Cell | None, bridges: tuple[Cell, ...], budget: Budget
@@ -463,6 +472,8 @@ class Lookahead:
         if phase is not Phase.DONE:
             return True
         work = states.copy()
+        for cell in self.gone:
+            work.set(cell, EMPTY)
         upstream = Upstream(self.task, bridges, True, self.after, self.rule, self.no_pivot)
         nested = Budget(min(self.budget, budget.left))
         try:

@@ -7,6 +7,7 @@ import pytest
 from catomnav.modules.reconfiguration import FROM_PORE, ROOM, TO_PORE, ReconfigurationSetup, box_cells
 from catomnav.planner.build_order import (
     Budget,
+    Lookahead,
     Phase,
     PlanCache,
     StreamTask,
@@ -186,6 +187,28 @@ def test_an_upstream_check_refuses_a_cell_that_closes_the_way_of_the_hop_before(
         states.set(bridge, OCCUPIED)
         assert before.exit in reachable(states, motion_rules(), before.entry, before.region)  # type: ignore[arg-type]
     assert all(b in after.region for b in found.bridges)
+
+
+def test_another_units_catom_passing_the_next_exit_does_not_rule_out_this_hops_plan():
+    """A Catom on its way through the MM after next (a ``no_pivot`` one) will be gone once the unit gets there.
+
+    On humanoid, one standing on the next hop's exit made the look-ahead refuse every streaming
+    plan, and the unit parked on the pore instead, holding the MM twice as long.
+    """
+    setup, world = _setup("ltoc1")
+    unit = next(u for u in setup.units if len(u.move.path) > 4)
+    index = unit.move.index
+    task, after = setup.task(index, 1, 2), setup.task(index, 2, 3)
+    assert after.exit is not None and after.exit not in task.region
+    states = _without_unit(setup, world, index)
+    assert states.get(after.exit) == EMPTY
+    states.set(after.exit, OCCUPIED)
+    passing = frozenset({after.exit})
+    standing = Lookahead(task, after)
+    assert plan_stream(states, task, check=standing) is None
+    found = plan_stream(states, task, check=Lookahead(task, after, no_pivot=passing), no_pivot=passing)
+    assert found is not None and replay_ok(states, task, found)
+    assert states.get(after.exit) == OCCUPIED
 
 
 def test_an_upstream_bridge_held_by_catoms_still_on_their_sources_may_leave_once_they_are_through():
