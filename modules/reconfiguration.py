@@ -565,9 +565,8 @@ class UnitLeader:
             return None
         world = sensing.world
         states = world.states.copy()
-        for member in self.unit.members:
-            if member not in self.settled:
-                states.set(world.cell_of(member), EMPTY)
+        for cell in self._on_their_way(world):
+            states.set(cell, EMPTY)
         no_pivot = self.setup.transient(world, self.index, self.granted)
         upstream = None
         before = self.hops[i - 1] if i else None
@@ -588,6 +587,10 @@ class UnitLeader:
             hop.backoff = 1 if hop.failed < 0 else min(2 * hop.backoff, MAX_BACKOFF)
             hop.failed = sensing.version
         return found
+
+    def _on_their_way(self, world: World) -> list[Cell]:
+        """The cells of the unit's Catoms that are not standing where the plan put them."""
+        return [world.cell_of(m) for m in self.unit.members if m not in self.settled]
 
     def _rooms(self, i: int) -> tuple[MMCoord, ...]:
         """The rooms segment ``i`` borrows."""
@@ -712,6 +715,8 @@ class UnitLeader:
         meanwhile (other units build MMs beside it), and an order that worked then can leave a
         bridge with no way out (seen on humanoid3d: a unit's last bridge stood with no motion at
         all, its new MM one Catom short). The plan's order is kept while it works, or if none does.
+        The unit's own Catoms on their way are no pivots, as other units' are: they may be gone by
+        the time a bridge passes them.
         """
         hop = self.hops[i]
         plan, task = hop.plan, hop.task
@@ -720,7 +725,7 @@ class UnitLeader:
         if task.exit is None or len(standing) < 2:
             return plan
         world = self.sensing.world
-        no_pivot = self.setup.transient(world, self.index, self.granted)
+        no_pivot = self.setup.transient(world, self.index, self.granted) | frozenset(self._on_their_way(world))
         order = leaving_order(world.states, motion_rules(self.setup.rule), standing, task.exit, task.region, no_pivot)
         return plan if order is None else replace(plan, unwind=plan.unwind[: hop.unwound] + order)
 

@@ -28,7 +28,7 @@ from catomnav.planner.traffic_light import deadlock_in
 from catomnav.reconfigure import LIVELOCK_ROUNDS, ReconfigureConfig, WorldSensing, run_reconfiguration
 from catomnav.sim.motion_rules import EMPTY
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
-from catomnav.sim.world import Module
+from catomnav.sim.world import Module, World
 from catomnav.sim.world_authority import contacts_message
 
 
@@ -274,9 +274,8 @@ def test_a_hop_whose_placements_all_failed_starts_over_from_the_first_once_the_w
     assert hop.plan is not None and hop.tried == 0
 
 
-def test_the_leader_lets_its_bridges_leave_in_an_order_that_works_on_the_occupancy_of_the_moment():
-    # As on humanoid3d: after the plan, another unit's Catom arrives where the first bridge leaving
-    # would leave the second with no way out (the same cell as in the build order test).
+def _leader_with_two_parked_bridges() -> tuple[World, UnitLeader, build_order.StreamPlan]:
+    """ltoc1's unit 1 at its hop 2 -> 3, its two bridges parked and its other Catoms gone on (not in the world)."""
     scenario = get_reconfiguration("ltoc1")
     scaffold = scenario.initial_scaffold()
     setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
@@ -295,20 +294,43 @@ def test_the_leader_lets_its_bridges_leave_in_an_order_that_works_on_the_occupan
         world.add(Module(member, bridge))
         hop.parked[bridge] = member
         leader.settled[member] = bridge
+    for member, final in zip(members[2:], sorted(setup.finals[1]), strict=False):
+        leader.settled[member] = final
     hop.plan, hop.started, hop.passed = plan, hop.task.count, hop.task.count - 2
     leader.granted = set(leader.path[2:4])  # the hop holds its lights until its bridges are out
+    return world, leader, plan
 
-    def first_to_leave() -> int:
-        orders = [a for a in leader.advance() if isinstance(a, Order)]
-        assert len(orders) == 1 and orders[0].cell == hop.task.exit
-        return orders[0].catom
 
-    assert first_to_leave() == hop.parked[plan.unwind[0]]  # the plan's order while it works
+def _first_to_leave(leader: UnitLeader) -> int:
+    hop = leader.hops[2]
+    orders = [a for a in leader.advance() if isinstance(a, Order)]
+    assert len(orders) == 1 and orders[0].cell == hop.task.exit
+    return orders[0].catom
+
+
+def test_the_leader_lets_its_bridges_leave_in_an_order_that_works_on_the_occupancy_of_the_moment():
+    # As on humanoid3d: after the plan, another unit's Catom arrives where the first bridge leaving
+    # would leave the second with no way out (the same cell as in the build order test).
+    world, leader, plan = _leader_with_two_parked_bridges()
+    hop = leader.hops[2]
+    assert _first_to_leave(leader) == hop.parked[plan.unwind[0]]  # the plan's order while it works
     hop.plan, hop.unwound, hop.flying = plan, 0, set()
     leader.settled[hop.parked[plan.unwind[0]]] = plan.unwind[0]
     world.add(Module(10_000, (26, 20, 15)))
-    assert first_to_leave() == hop.parked[plan.unwind[1]]
+    assert _first_to_leave(leader) == hop.parked[plan.unwind[1]]
     assert hop.plan.unwind == plan.unwind[::-1]
+
+
+def test_a_unit_mate_on_its_way_is_no_pivot_for_the_bridges_leaving_order():
+    """With the Catom at (26, 20, 15), a unit-mate at (24, 19, 15) read as standing would let the plan's order
+    through; it is on its way (it may be gone when the bridges pass), so the other order is taken."""
+    world, leader, plan = _leader_with_two_parked_bridges()
+    hop = leader.hops[2]
+    world.add(Module(10_000, (26, 20, 15)))
+    mate = next(m for m in leader.unit.members if m not in hop.parked.values())
+    del leader.settled[mate]
+    world.add(Module(mate, (24, 19, 15)))
+    assert _first_to_leave(leader) == hop.parked[plan.unwind[1]]
 
 
 def test_catoms_passing_through_a_hop_follow_each_other_and_reach_its_exit_in_order(monkeypatch):
