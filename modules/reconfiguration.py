@@ -64,6 +64,7 @@ from ..planner.build_order import (
     Upstream,
     cached_reach,
     leaving_order,
+    rule_window,
     shortest_path,
 )
 from ..planner.maxflow import MoveKind, ReconfigurationPlan, UnitMove, keeps_connected, mm_neighbours
@@ -73,7 +74,7 @@ from ..sim.lattice import Cell, neighbours, second_ring, world_position
 from ..sim.local_view import LocalView
 from ..sim.motion_rules import DEFAULT_RULE, EMPTY, OCCUPIED, motion_rules
 from ..sim.scaffold import MM_DIRECTIONS, MMCoord, Scaffold, Tiling
-from ..sim.world import Motion, World, feasible_motions
+from ..sim.world import Motion, StateArray, World, feasible_motions
 from .firmware import REPLY_TIMEOUT_S, Catom, Clock
 from .navigator import Navigator, Policy
 
@@ -582,11 +583,23 @@ class UnitLeader:
             after = self.hops[i + 1]
             ahead = self.setup.transient(world, self.index, self.granted | set(self.path[after.a : after.b + 1]))
             check = Lookahead(hop.task, after.task, upstream, self.setup.rule, no_pivot=ahead)
-        found = self.cache.plan(states, hop.task, check, no_pivot)
+        found = self.cache.plan(states, hop.task, check, no_pivot, self._built_beside(i, states))
         if found is None:
             hop.backoff = 1 if hop.failed < 0 else min(2 * hop.backoff, MAX_BACKOFF)
             hop.failed = sensing.version
         return found
+
+    def _built_beside(self, i: int, states: StateArray) -> frozenset[Cell]:
+        """Empty final cells of other units near segment ``i``, outside the MMs it holds: they may fill while it stands."""
+        window = rule_window(self.hops[i].task.region, motion_rules(self.setup.rule))
+        lights = set(self._lights(i))
+        return frozenset(
+            c
+            for unit, finals in enumerate(self.setup.finals)
+            if unit != self.index and self.setup.plan.moves[unit].target not in lights
+            for c in finals
+            if c in window and states.get(c) == EMPTY
+        )
 
     def _on_their_way(self, world: World) -> list[Cell]:
         """The cells of the unit's Catoms that are not standing where the plan put them."""

@@ -496,8 +496,29 @@ class _Search:
     check: Check | None
     budget: Budget
     no_pivot: frozenset[Cell] = frozenset()
+    may_fill: frozenset[Cell] = frozenset()
     dynamic: set[Cell] = field(default_factory=set)  # unit cells occupied in the working states
     failed: set[tuple] = field(default_factory=set)
+
+    @cached_property
+    def leaving_no_pivot(self) -> frozenset[Cell]:
+        return self.no_pivot | self.may_fill
+
+    def leaving_reach(self, bridge: Cell) -> Reach:
+        """What a bridge reaches when it leaves, the :attr:`may_fill` cells taken as filled but never as pivots.
+
+        A bridge stands while the rest of the unit passes, and meanwhile other units build their
+        MMs beside it: its way out must not need those cells empty, nor a Catom in them.
+        """
+        filled = [c for c in self.may_fill if self.states.get(c) == EMPTY]
+        for cell in filled:
+            self.states.set(cell, OCCUPIED)
+        try:
+            self.budget.spend()
+            return _MEMO.reach(self.states, self.rules, bridge, self.task.region, False, self.leaving_no_pivot)
+        finally:
+            for cell in filled:
+                self.states.set(cell, EMPTY)
 
     def reach(self, start: Cell) -> Reach:
         self.budget.spend()
@@ -672,7 +693,7 @@ class _Search:
         for bridge in sorted(parked, key=lambda c: _distance(c, task.exit or finals[0])):
             if not self.may_leave(bridge):
                 continue
-            found = self.reach(bridge)
+            found = self.leaving_reach(bridge)
             goals = [task.exit] if task.exit in found else [] if task.exit is not None else [f for f in finals if f in found]
             for goal in goals[:BRANCHING]:
                 self.set(bridge, False)
@@ -707,12 +728,15 @@ def plan_stream(
     max_bridges: int = MAX_BRIDGES,
     budget: int | Budget = BUDGET,
     no_pivot: frozenset[Cell] = frozenset(),
+    may_fill: frozenset[Cell] = frozenset(),
 ) -> StreamPlan | None:
     """A plan for ``task`` on the occupancy ``states`` (the unit's own moving Catoms not in it), fewest bridges first.
 
     ``check`` is asked about the intermediate occupancies (what must stay possible meanwhile, e.g.
     the previous hop's last Catoms getting through, see :class:`Upstream`). Catoms in ``no_pivot``
-    may leave meanwhile: the plan never pivots on them (see :func:`reachable`). None when no plan
+    may leave meanwhile: the plan never pivots on them (see :func:`reachable`); empty cells in
+    ``may_fill`` may be filled meanwhile (other units building beside the hop): the bridges get
+    out whether they are or not (see :meth:`_Search.leaving_reach`). None when no plan
     with up to ``max_bridges`` bridges is found within ``budget`` reachability searches (checks
     included). A number given as ``budget`` is for each number of bridges: proving that fewer bridges
     do not do costs most where more do, and must not leave the search for more without budget.
@@ -720,7 +744,7 @@ def plan_stream(
     rules = motion_rules(rule)
     for n_bridges in range(max_bridges + 1):
         spend = budget if isinstance(budget, Budget) else Budget(budget)
-        search = _Search(states.copy(), rules, task, n_bridges, check, spend, no_pivot)
+        search = _Search(states.copy(), rules, task, n_bridges, check, spend, no_pivot, may_fill)
         try:
             found = search.run()
         except _GiveUp:
@@ -750,7 +774,12 @@ class PlanCache:
         return found
 
     def plan(
-        self, states: StateArray, task: StreamTask, check: Check | None = None, no_pivot: frozenset[Cell] = frozenset()
+        self,
+        states: StateArray,
+        task: StreamTask,
+        check: Check | None = None,
+        no_pivot: frozenset[Cell] = frozenset(),
+        may_fill: frozenset[Cell] = frozenset(),
     ) -> StreamPlan | None:
         """:func:`plan_stream`, answered from the cache when the same local situation was solved before."""
         origin = task.origin
@@ -765,13 +794,13 @@ class PlanCache:
         window = self._window(shape, region)
         ox, oy, oz = origin
         cells = [(ox + c[0], oy + c[1], oz + c[2]) for c in window]
-        key = (shape, bytes(states.get(c) + 2 * (c in no_pivot) for c in cells), extra)
+        key = (shape, bytes(states.get(c) + 2 * (c in no_pivot) + 4 * (c in may_fill) for c in cells), extra)
         if key in self._plans:
             self.hits += 1
             found = self._plans[key]
             return None if found is None else found.shifted(origin)
         self.misses += 1
-        found = plan_stream(states, task, rule=self.rule, check=check, no_pivot=no_pivot)
+        found = plan_stream(states, task, rule=self.rule, check=check, no_pivot=no_pivot, may_fill=may_fill)
         self._plans[key] = None if found is None else found.shifted(back)
         return found
 

@@ -10,6 +10,7 @@ from catomnav.planner.build_order import (
     Lookahead,
     Phase,
     PlanCache,
+    StreamPlan,
     StreamTask,
     Upstream,
     leaving_order,
@@ -124,6 +125,36 @@ def test_bridges_whose_planned_order_a_newcomer_closed_leave_in_the_order_that_s
     assert task.exit in reachable(states, rules, second, task.region)
     assert leaving_order(states, rules, found.unwind, task.exit, task.region) == (second, first)
     assert (states.flat == before).all()
+
+
+def test_bridges_get_out_whether_or_not_another_unit_builds_beside_them_meanwhile():
+    """The same hop, with (26, 20, 15) a final cell of another unit that may be built while the bridges stand:
+    the plan found without knowing it leaves its first bridge walled in once it is built; the plan found
+    knowing it lets every bridge out with that cell filled, and pivots on it nowhere (it may still be empty)."""
+    setup, world = _setup("ltoc1")
+    states = _without_unit(setup, world, 1)
+    task = setup.task(1, 2, 3)
+    beside = (26, 20, 15)
+    rules = motion_rules()
+
+    def bridges_get_out(plan: StreamPlan, filled: bool) -> bool:
+        work = states.copy()
+        for bridge in plan.bridges:
+            work.set(bridge, OCCUPIED)
+        if filled:
+            work.set(beside, OCCUPIED)
+        for bridge in plan.unwind:
+            if task.exit not in reachable(work, rules, bridge, task.region, no_pivot=frozenset({beside})):
+                return False
+            work.set(bridge, EMPTY)
+        return True
+
+    blind = plan_stream(states, task)
+    aware = plan_stream(states, task, may_fill=frozenset({beside}))
+    assert blind is not None and aware is not None
+    assert not bridges_get_out(blind, filled=True)
+    assert bridges_get_out(aware, filled=True) and bridges_get_out(aware, filled=False)
+    assert replay_ok(states, task, aware)
 
 
 def test_a_dismantle_order_keeps_the_structure_in_one_piece_at_every_departure():
