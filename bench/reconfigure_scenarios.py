@@ -1,8 +1,8 @@
 """Every built-in reconfiguration with both methods, and the small ones with 1-3 faults of each kind: rounds,
 rotations and messages, against the original C++ runs.
 
-Slow (about 8 min on 2 cores): the runs go two at a time, and humanoid3d (1,800 Catoms; with A* it
-stops with 45 of 58 units at round 2,073 after about 40 min) is left out unless ``--all`` is given
+Slow (about 8 min on 2 cores): the runs go two at a time, and humanoid3d (1,800 Catoms; about an
+hour a method, two runs side by side) is left out unless ``--all`` is given
 (``.venv/bin/python bench/reconfigure_scenarios.py --all``). The anchors are the numbers the issue
 quotes from the original RePoSt/ASAPs code (centralised flow, and the distributed
 generations where the centralised one does not finish).
