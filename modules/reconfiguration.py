@@ -287,6 +287,25 @@ class Sensing(Protocol):
 # --- the light keeper ---------------------------------------------------------------------------------
 
 
+def _passing(move: UnitMove, others: Iterable[UnitMove]) -> list[tuple[int, MMCoord]]:
+    """(other move, MM next to ``move``'s source on its path), for each of ``others`` whose path runs by the source."""
+    near = mm_neighbours(move.source)
+    return [(e.index, m) for e in others for m in e.path if m in near and m != move.source]
+
+
+def _leads_to(waits_for: dict[int, set[int]], a: int, b: int) -> bool:
+    """Whether move ``a`` waits for move ``b``, directly or through the moves it waits for."""
+    seen, todo = {a}, [a]
+    while todo:
+        for n in waits_for[todo.pop()]:
+            if n == b:
+                return True
+            if n not in seen:
+                seen.add(n)
+                todo.append(n)
+    return False
+
+
 class LightKeeper:
     """The MM light of every MM, admitting units in the plan's order (a :class:`LightCoordinator` behind a gate).
 
@@ -297,6 +316,11 @@ class LightKeeper:
     to stay connected without the source, until no MM next to it is held or emptied by another
     unit, and until every earlier unit whose path runs next to it has gone by. So while a unit holds
     an MM, the frames of the sources next to it stand still: the unit may pivot on them.
+
+    A later unit whose path runs next to the source is waited for too once it has set out (and
+    does not wait for this one, through the plan's dependencies): emptying the source first would
+    hold it up at the MM next to it the whole time (on ltoc, the unit that empties the MM under the
+    column held the two units still to go up it for 70 rounds each).
     """
 
     def __init__(self, setup: ReconfigurationSetup, node_id: int) -> None:
@@ -309,13 +333,15 @@ class LightKeeper:
         self.emptying: dict[MMCoord, int] = {}  # sources whose unit has started leaving them -> that unit
         self.held: list[LightRequest] = []
         # per source move, the (earlier move, MM next to the source on its path) that must be passed first
-        self.passing_by: dict[int, list[tuple[int, MMCoord]]] = {
-            s.index: [
-                (e.index, m) for e in plan.moves[: s.index] for m in e.path if m in mm_neighbours(s.source) and m != s.source
-            ]
-            for s in plan.moves
-            if s.empties_source
-        }
+        self.passing_by = {s.index: _passing(s, plan.moves[: s.index]) for s in plan.moves if s.empties_source}
+        self.coming_by: dict[int, list[tuple[int, MMCoord]]] = {}  # ... and the later ones, once they have set out
+        waits_for = {m.index: {d.move for d in m.after} | {e for e, _ in self.passing_by.get(m.index, ())} for m in plan.moves}
+        for s in plan.moves:
+            if s.empties_source:
+                later = [e for e in plan.moves[s.index + 1 :] if not _leads_to(waits_for, e.index, s.index)]
+                self.coming_by[s.index] = _passing(s, later)
+                waits_for[s.index].update(e for e, _ in self.coming_by[s.index])
+        self.set_out: set[int] = set()  # units whose start was admitted
 
     def _met(self, move: int, mm: MMCoord | None) -> bool:
         """Move ``move`` has left ``mm`` (with None: is done)."""
@@ -331,6 +357,9 @@ class LightKeeper:
         ]
         if before is None and move.empties_source:
             waits += [WaitLink(unit, e, m, light=False) for e, m in self.passing_by[unit] if not self._met(e, m)]
+            waits += [
+                WaitLink(unit, e, m, light=False) for e, m in self.coming_by[unit] if e in self.set_out and not self._met(e, m)
+            ]
         near = [n for n in (mm, *mm_neighbours(mm)) if self.emptying.get(n, unit) != unit]
         waits += [WaitLink(unit, self.emptying[n], n, light=False) for n in near]
         return waits
@@ -354,8 +383,10 @@ class LightKeeper:
             self.held.append(msg)
             return []
         move = self.setup.plan.moves[msg.unit]
-        if self.setup.tiling.coord_of(msg.target) == move.source and move.empties_source:
-            self.emptying[move.source] = msg.unit
+        if self.setup.tiling.coord_of(msg.target) == move.source:
+            self.set_out.add(msg.unit)
+            if move.empties_source:
+                self.emptying[move.source] = msg.unit
         return self.coordinator.handle(msg)
 
     def on_release(self, msg: LightRelease) -> list[LightGrant]:

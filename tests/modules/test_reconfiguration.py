@@ -126,6 +126,22 @@ def test_a_source_empties_only_if_the_rest_stays_connected():
     assert any(link.unit == middle.index for link in keeper.wait_links()) or keeper.held
 
 
+def test_a_source_waits_for_a_later_unit_that_has_set_out_to_pass_beside_it():
+    setup = _setup("ltoc")
+    under_column, passer = setup.plan.moves[6], setup.plan.moves[7]  # (0, 0, -1); up the column from (4, 0, -1)
+    assert under_column.source == (0, 0, -1) and (0, 0, 0) in passer.path
+    alone, passed_by = LightKeeper(setup, setup.keeper), LightKeeper(setup, setup.keeper)
+    for keeper in (alone, passed_by):
+        keeper.done.update(range(6))  # every unit before them is done
+    assert passed_by.on_request(_request(passed_by, passer.index, passer.source))  # it sets out
+    assert alone.on_request(_request(alone, under_column.index, under_column.source))  # nobody to wait for
+    assert passed_by.on_request(_request(passed_by, under_column.index, under_column.source)) == []
+    assert any(link.unit == under_column.index and link.blocker == passer.index for link in passed_by.wait_links())
+    passed_by.done.add(passer.index)
+    grants = passed_by.on_release(_release(passed_by, passer.index, passer.source))
+    assert under_column.index in [g.unit for g in grants]  # it went by: the source empties now
+
+
 def test_a_waiting_cycle_is_reported_as_a_deadlock():
     setup = _setup("tower-to-row")
     keeper = LightKeeper(setup, setup.keeper)
