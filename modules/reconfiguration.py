@@ -319,8 +319,8 @@ class LightKeeper:
 
     A later unit whose path runs next to the source is waited for too once it has set out (and
     does not wait for this one, through the plan's dependencies): emptying the source first would
-    hold it up at the MM next to it the whole time (on ltoc, the unit that empties the MM under the
-    column held the two units still to go up it for 70 rounds each).
+    hold it up at the MM next to it the whole time (on ltoc, the last unit to go up the first column
+    waited 70 rounds at its foot while the MM under it was emptied).
     """
 
     def __init__(self, setup: ReconfigurationSetup, node_id: int) -> None:
