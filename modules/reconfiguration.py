@@ -33,8 +33,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Protocol
@@ -1176,30 +1175,12 @@ class ReconfigurationCatom(Catom):
             return cached_reach(states, self.rules, cell, leg.region, no_pivot=no_pivot).get(leg.goal, math.inf)
 
         try:
-            with self._ahead_gone(leg):
-                now = to_goal(self.cell)
-                return {t for t in targets if t in leg.region and t != filled and (t == leg.goal or to_goal(t) < now)}
+            now = to_goal(self.cell)
+            return {t for t in targets if t in leg.region and t != filled and (t == leg.goal or to_goal(t) < now)}
         finally:
             if filled is not None:
                 states.set(filled, EMPTY)
             states.set(self.cell, OCCUPIED)
-
-    @contextmanager
-    def _ahead_gone(self, leg: _Leg) -> Iterator[None]:
-        """A held Catom's way is planned with its goal empty: the unit-mate ahead standing there leaves first.
-
-        Told to set out as the one ahead reaches the goal, it would otherwise find no way for a
-        round, and a policy leg would give up to A* there and then.
-        """
-        states = self.sensing.world.states
-        taken = leg.held and states.get(leg.goal) == OCCUPIED
-        if taken:
-            states.set(leg.goal, EMPTY)
-        try:
-            yield
-        finally:
-            if taken:
-                states.set(leg.goal, OCCUPIED)
 
     def _stop(self) -> None:
         """The policy's leg is over: at the goal, or A* takes over from here."""
@@ -1224,10 +1205,9 @@ class ReconfigurationCatom(Catom):
             if leg.tried == self.sensing.version:
                 return None
             blocked = frozenset(leg.blocked)
-            with self._ahead_gone(leg):
-                path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, blocked, leg.refill)
-                if path is None and leg.refill is not None:
-                    path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, blocked)
+            path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, blocked, leg.refill)
+            if path is None and leg.refill is not None:
+                path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, blocked)
             leg.path = path
             if path is None:
                 leg.tried = self.sensing.version

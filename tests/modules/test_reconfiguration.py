@@ -9,7 +9,6 @@ from catomnav.messaging.rounds import MemoryRounds
 from catomnav.modules.reconfiguration import (
     CLEAR,
     FROM_PORE,
-    HOLD,
     MAX_BACKOFF,
     TO_PORE,
     YIELD_AFTER,
@@ -27,7 +26,7 @@ from catomnav.planner import build_order
 from catomnav.planner.maxflow import plan_two_stage
 from catomnav.planner.traffic_light import deadlock_in
 from catomnav.reconfigure import LIVELOCK_ROUNDS, ReconfigureConfig, WorldSensing, run_reconfiguration
-from catomnav.sim.motion_rules import EMPTY, OCCUPIED, motion_rules
+from catomnav.sim.motion_rules import EMPTY
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
 from catomnav.sim.world import Module, World
 from catomnav.sim.world_authority import contacts_message
@@ -85,33 +84,6 @@ def test_a_catom_that_gives_way_steps_back_the_way_it_came():
     catom.leg.stuck = 3 * YIELD_AFTER  # long enough to give way to any unit's Catom near it
     way = catom._give_way(catom.leg)
     assert way is not None and way.target == start and catom.leg.pause > 0
-
-
-def test_a_catom_told_to_follow_plans_its_way_as_if_the_one_ahead_had_left_the_goal():
-    scenario = get_reconfiguration("move-one-step")
-    scaffold = scenario.initial_scaffold()
-    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
-    world = scaffold.world()
-    task = setup.task(0, 0, 1)
-    rules = motion_rules(setup.rule)
-
-    def way(node: int) -> list | None:
-        return build_order.shortest_path(world.states, rules, world.cell_of(node), task.exit, task.region)
-
-    node = next(n for n in setup.units[0].members if (found := way(n)) is not None and len(found) > 2)
-    world.states.set(task.exit, OCCUPIED)  # the unit-mate ahead has just got there
-    followers = []
-    for slot in (1, 1 + HOLD):  # told to go, then told to follow (held)
-        catom = ReconfigurationCatom(
-            MemoryRounds().transport_for(node), node, None, VirtualClock(), setup, WorldSensing(world), build_order.PlanCache()
-        )
-        catom.cell = world.cell_of(node)
-        catom._start_leg(step_code(0, 1, slot), task.exit)
-        followers.append(catom)
-    alone, following = followers
-    assert alone._astar_step(alone.leg) is None  # its goal is taken: no way yet
-    assert following._astar_step(following.leg) is not None  # the one ahead leaves it before it gets there
-    assert world.states.get(task.exit) == OCCUPIED  # the occupancy is left as found
 
 
 def _request(keeper: LightKeeper, unit: int, mm) -> LightRequest:
@@ -253,8 +225,8 @@ def test_a_unit_that_finds_no_placement_stops_the_run_with_a_report_not_a_hang(m
 
 
 def test_catoms_going_round_in_circles_stop_the_run_with_a_report_not_fifty_thousand_rounds():
-    # three broken connectors close unit 0's way on tower-to-row: its Catoms step back and forth, none arriving
-    result = run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", faults=3, kind="connector"))
+    # two dead modules close unit 0's way on ltoc1: its Catoms step back and forth, none arriving
+    result = run_reconfiguration(ReconfigureConfig(scenario="ltoc1", faults=2, kind="module"))
     assert not result.success and result.deadlock and result.stall is not None
     assert result.stall.livelock and "none reaching its cell" in str(result.stall)
     assert result.time_steps < 2 * LIVELOCK_ROUNDS
