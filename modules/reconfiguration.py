@@ -33,7 +33,8 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Protocol
@@ -849,6 +850,7 @@ class _Leg:
     stuck: int = 0  # rounds in a row without a way
     held: bool = False  # hold two motions short of the goal until the leader says go on
     pause: int = 0  # rounds to stay put after giving way
+    fills: frozenset[Cell] = frozenset()  # the unit's final cells in the region, which unit-mates fill meanwhile
 
 
 class ReconfigurationCatom(Catom):
@@ -1007,7 +1009,8 @@ class ReconfigurationCatom(Catom):
         refill = task.entry if followed else None
         from_pore = bool(flags & FROM_PORE) and slot < task.count
         clear_of = task.entry if at_entry else self.cell if from_pore else None
-        self.leg = _Leg(step, goal, task.region, refill, clear_of, clear_of is None, trail=[self.cell], held=held)
+        fills = frozenset() if goal in self.setup.finals[self.unit] else self.setup.finals[self.unit] & task.region
+        self.leg = _Leg(step, goal, task.region, refill, clear_of, clear_of is None, trail=[self.cell], held=held, fills=fills)
         if self.cell == goal:
             self._arrive()
         elif self.setup.method == "rl" and self.policy is not None:
@@ -1170,17 +1173,58 @@ class ReconfigurationCatom(Catom):
         if filled is not None:
             states.set(filled, OCCUPIED)
         no_pivot = frozenset() if leg.refill is None else frozenset({leg.refill})
-
-        def to_goal(cell: Cell) -> float:
-            return cached_reach(states, self.rules, cell, leg.region, no_pivot=no_pivot).get(leg.goal, math.inf)
-
         try:
-            now = to_goal(self.cell)
-            return {t for t in targets if t in leg.region and t != filled and (t == leg.goal or to_goal(t) < now)}
+            for fills in self._readings(leg):
+                with self._reading(leg, fills):
+                    ways = self._closer(leg, targets, no_pivot | fills)
+                if ways or not fills:
+                    return ways - fills - {filled}
+            return set()
         finally:
             if filled is not None:
                 states.set(filled, EMPTY)
             states.set(self.cell, OCCUPIED)
+
+    def _closer(self, leg: _Leg, targets: list[Cell], no_pivot: frozenset[Cell]) -> set[Cell]:
+        """Those of ``targets`` in the region from which the goal is fewer motions away than from here."""
+        assert self.cell is not None
+        states = self.sensing.world.states
+
+        def to_goal(cell: Cell) -> float:
+            return cached_reach(states, self.rules, cell, leg.region, no_pivot=no_pivot).get(leg.goal, math.inf)
+
+        now = to_goal(self.cell)
+        return {t for t in targets if t in leg.region and (t == leg.goal or to_goal(t) < now)}
+
+    @staticmethod
+    def _readings(leg: _Leg) -> tuple[frozenset[Cell], ...]:
+        """The cells to read as filled when looking for a way: the unit's final cells first, then none."""
+        return (leg.fills, frozenset()) if leg.fills else (frozenset(),)
+
+    @contextmanager
+    def _reading(self, leg: _Leg, fills: frozenset[Cell]) -> Iterator[None]:
+        """The occupancy a way is planned on: ``fills`` taken (never pivots), and a held Catom's goal empty.
+
+        Unit-mates fill the unit's final cells while this Catom is on its way past them: a way that
+        runs beside one can close behind it (seen on humanoid3d, a Catom two motions from the entry
+        walled in by the final cell filled next to it). A held Catom is told to set out as the one
+        ahead reaches the goal, which leaves it first: read as taken, the goal would leave the Catom
+        without a way for a round, and a policy leg would give up to A* there and then.
+        """
+        states = self.sensing.world.states
+        filled = [c for c in fills if states.get(c) == EMPTY]
+        gone = leg.held and states.get(leg.goal) == OCCUPIED
+        for cell in filled:
+            states.set(cell, OCCUPIED)
+        if gone:
+            states.set(leg.goal, EMPTY)
+        try:
+            yield
+        finally:
+            for cell in filled:
+                states.set(cell, EMPTY)
+            if gone:
+                states.set(leg.goal, OCCUPIED)
 
     def _stop(self) -> None:
         """The policy's leg is over: at the goal, or A* takes over from here."""
@@ -1205,9 +1249,14 @@ class ReconfigurationCatom(Catom):
             if leg.tried == self.sensing.version:
                 return None
             blocked = frozenset(leg.blocked)
-            path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, blocked, leg.refill)
-            if path is None and leg.refill is not None:
-                path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, blocked)
+            path = None
+            for fills in self._readings(leg):
+                with self._reading(leg, fills):
+                    path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, blocked, leg.refill, fills)
+                    if path is None and leg.refill is not None:
+                        path = shortest_path(states, self.rules, self.cell, leg.goal, leg.region, blocked, no_pivot=fills)
+                if path is not None:
+                    break
             leg.path = path
             if path is None:
                 leg.tried = self.sensing.version

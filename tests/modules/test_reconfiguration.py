@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 
 from catomnav.messaging import WORLD_ID, Level, LightRelease, LightRequest, MotionDone
@@ -9,6 +11,7 @@ from catomnav.messaging.rounds import MemoryRounds
 from catomnav.modules.reconfiguration import (
     CLEAR,
     FROM_PORE,
+    HOLD,
     MAX_BACKOFF,
     TO_PORE,
     YIELD_AFTER,
@@ -26,7 +29,7 @@ from catomnav.planner import build_order
 from catomnav.planner.maxflow import plan_two_stage
 from catomnav.planner.traffic_light import deadlock_in
 from catomnav.reconfigure import LIVELOCK_ROUNDS, ReconfigureConfig, WorldSensing, run_reconfiguration
-from catomnav.sim.motion_rules import EMPTY
+from catomnav.sim.motion_rules import EMPTY, OCCUPIED, motion_rules
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
 from catomnav.sim.world import Module, World
 from catomnav.sim.world_authority import contacts_message
@@ -84,6 +87,69 @@ def test_a_catom_that_gives_way_steps_back_the_way_it_came():
     catom.leg.stuck = 3 * YIELD_AFTER  # long enough to give way to any unit's Catom near it
     way = catom._give_way(catom.leg)
     assert way is not None and way.target == start and catom.leg.pause > 0
+
+
+def test_a_catom_told_to_follow_plans_its_way_as_if_the_one_ahead_had_left_the_goal():
+    scenario = get_reconfiguration("move-one-step")
+    scaffold = scenario.initial_scaffold()
+    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
+    world = scaffold.world()
+    task = setup.task(0, 0, 1)
+    rules = motion_rules(setup.rule)
+
+    def way(node: int) -> list | None:
+        return build_order.shortest_path(world.states, rules, world.cell_of(node), task.exit, task.region)
+
+    node = next(n for n in setup.units[0].members if (found := way(n)) is not None and len(found) > 2)
+    world.states.set(task.exit, OCCUPIED)  # the unit-mate ahead has just got there
+    followers = []
+    for slot in (1, 1 + HOLD):  # told to go, then told to follow (held)
+        catom = ReconfigurationCatom(
+            MemoryRounds().transport_for(node), node, None, VirtualClock(), setup, WorldSensing(world), build_order.PlanCache()
+        )
+        catom.cell = world.cell_of(node)
+        catom._start_leg(step_code(0, 1, slot), task.exit)
+        followers.append(catom)
+    alone, following = followers
+    assert alone._astar_step(alone.leg) is None  # its goal is taken: no way yet
+    assert following._astar_step(following.leg) is not None  # the one ahead leaves it before it gets there
+    assert world.states.get(task.exit) == OCCUPIED  # the occupancy is left as found
+
+
+def test_a_catom_on_its_way_keeps_clear_of_the_final_cells_its_unit_mates_fill_meanwhile():
+    # humanoid, unit 0's second hop: its shortest way runs beside two of the unit's final cells
+    scenario = get_reconfiguration("humanoid")
+    scaffold = scenario.initial_scaffold()
+    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
+    world = scaffold.world()
+    task = setup.task(0, 1, 2)
+    fills = setup.finals[0] & task.region
+    rules = motion_rules(setup.rule)
+    node = setup.units[0].members[0]
+    world.states.set(world.cell_of(node), EMPTY)
+    world.states.set(task.entry, OCCUPIED)
+
+    def open_with_fills(path: list) -> bool:
+        """Whether every motion of ``path`` still works with the final cells filled (never pivots)."""
+        for cell in fills:
+            world.states.set(cell, OCCUPIED)
+        try:
+            return all(b in build_order._targets(world.states, rules, a, fills) for a, b in itertools.pairwise(path))
+        finally:
+            for cell in fills:
+                world.states.set(cell, EMPTY)
+
+    shortest = build_order.shortest_path(world.states, rules, task.entry, task.exit, task.region)
+    assert fills and shortest is not None and not open_with_fills(shortest)
+    catom = ReconfigurationCatom(
+        MemoryRounds().transport_for(node), node, None, VirtualClock(), setup, WorldSensing(world), build_order.PlanCache()
+    )
+    catom.cell = task.entry
+    catom._start_leg(step_code(1, 2, 3), task.exit)
+    assert catom._astar_step(catom.leg) is not None
+    way = catom.leg.path
+    assert way[0] == task.entry and way[-1] == task.exit and open_with_fills(way)
+    assert all(world.states.get(cell) == EMPTY for cell in fills)  # the occupancy is left as found
 
 
 def _request(keeper: LightKeeper, unit: int, mm) -> LightRequest:
@@ -225,8 +291,8 @@ def test_a_unit_that_finds_no_placement_stops_the_run_with_a_report_not_a_hang(m
 
 
 def test_catoms_going_round_in_circles_stop_the_run_with_a_report_not_fifty_thousand_rounds():
-    # two dead modules close unit 0's way on ltoc1: its Catoms step back and forth, none arriving
-    result = run_reconfiguration(ReconfigureConfig(scenario="ltoc1", faults=2, kind="module"))
+    # three broken connectors close unit 0's way on tower-to-row: its Catoms step back and forth, none arriving
+    result = run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", faults=3, kind="connector"))
     assert not result.success and result.deadlock and result.stall is not None
     assert result.stall.livelock and "none reaching its cell" in str(result.stall)
     assert result.time_steps < 2 * LIVELOCK_ROUNDS
