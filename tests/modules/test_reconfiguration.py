@@ -36,8 +36,21 @@ from catomnav.sim.world_authority import contacts_message
 
 
 def _setup(name: str) -> ReconfigurationSetup:
+    return _start(name)[0]
+
+
+def _start(name: str) -> tuple[ReconfigurationSetup, World]:
+    """A built-in scenario's set-up and its initial world."""
     scenario = get_reconfiguration(name)
-    return ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scenario.initial_scaffold())
+    scaffold = scenario.initial_scaffold()
+    return ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold), scaffold.world()
+
+
+def _catom(setup: ReconfigurationSetup, world: World, node: int) -> ReconfigurationCatom:
+    """Catom ``node`` of ``setup``, sensing ``world``, with no policy and no one to talk to."""
+    return ReconfigurationCatom(
+        MemoryRounds().transport_for(node), node, None, VirtualClock(), setup, WorldSensing(world), build_order.PlanCache()
+    )
 
 
 def test_step_codes_round_trip():
@@ -66,15 +79,10 @@ def test_setup_gives_each_unit_its_source_frame_and_a_keeper_that_stays():
 
 
 def test_a_catom_that_gives_way_steps_back_the_way_it_came():
-    scenario = get_reconfiguration("move-one-step")
-    scaffold = scenario.initial_scaffold()
-    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
-    world = scaffold.world()
+    setup, world = _start("move-one-step")
     task = setup.task(0, 0, 1)
     node, away = next((n, m) for n in setup.units[0].members for m in world.motions(n) if m.target in task.region)
-    catom = ReconfigurationCatom(
-        MemoryRounds().transport_for(node), node, None, VirtualClock(), setup, WorldSensing(world), build_order.PlanCache()
-    )
+    catom = _catom(setup, world, node)
     start = catom.cell = world.cell_of(node)
     catom._start_leg(step_code(0, 1, 0), task.exit)
     catom._request(away.target, away.pivot)
@@ -90,10 +98,7 @@ def test_a_catom_that_gives_way_steps_back_the_way_it_came():
 
 
 def test_a_catom_told_to_follow_plans_its_way_as_if_the_one_ahead_had_left_the_goal():
-    scenario = get_reconfiguration("move-one-step")
-    scaffold = scenario.initial_scaffold()
-    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
-    world = scaffold.world()
+    setup, world = _start("move-one-step")
     task = setup.task(0, 0, 1)
     rules = motion_rules(setup.rule)
 
@@ -104,9 +109,7 @@ def test_a_catom_told_to_follow_plans_its_way_as_if_the_one_ahead_had_left_the_g
     world.states.set(task.exit, OCCUPIED)  # the unit-mate ahead has just got there
     followers = []
     for slot in (1, 1 + HOLD):  # told to go, then told to follow (held)
-        catom = ReconfigurationCatom(
-            MemoryRounds().transport_for(node), node, None, VirtualClock(), setup, WorldSensing(world), build_order.PlanCache()
-        )
+        catom = _catom(setup, world, node)
         catom.cell = world.cell_of(node)
         catom._start_leg(step_code(0, 1, slot), task.exit)
         followers.append(catom)
@@ -118,10 +121,7 @@ def test_a_catom_told_to_follow_plans_its_way_as_if_the_one_ahead_had_left_the_g
 
 def test_a_catom_on_its_way_keeps_clear_of_the_final_cells_its_unit_mates_fill_meanwhile():
     # humanoid, unit 0's second hop: its shortest way runs beside two of the unit's final cells
-    scenario = get_reconfiguration("humanoid")
-    scaffold = scenario.initial_scaffold()
-    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
-    world = scaffold.world()
+    setup, world = _start("humanoid")
     task = setup.task(0, 1, 2)
     fills = setup.finals[0] & task.region
     rules = motion_rules(setup.rule)
@@ -141,9 +141,7 @@ def test_a_catom_on_its_way_keeps_clear_of_the_final_cells_its_unit_mates_fill_m
 
     shortest = build_order.shortest_path(world.states, rules, task.entry, task.exit, task.region)
     assert fills and shortest is not None and not open_with_fills(shortest)
-    catom = ReconfigurationCatom(
-        MemoryRounds().transport_for(node), node, None, VirtualClock(), setup, WorldSensing(world), build_order.PlanCache()
-    )
+    catom = _catom(setup, world, node)
     catom.cell = task.entry
     catom._start_leg(step_code(1, 2, 3), task.exit)
     assert catom._astar_step(catom.leg) is not None
@@ -321,10 +319,7 @@ def test_a_hop_without_a_plan_borrows_every_room_then_parks_then_borrows_each_ro
 def test_a_hop_whose_placements_all_failed_starts_over_from_the_first_once_the_way_opens(monkeypatch):
     # As on humanoid3d: another unit's Catom closes every placement for a while; once it has gone,
     # the first placement has a plan but the last one, where the search ended, still has none.
-    scenario = get_reconfiguration("move-one-step")
-    scaffold = scenario.initial_scaffold()
-    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
-    world = scaffold.world()
+    setup, world = _start("move-one-step")
     sensing = WorldSensing(world)
     leader = UnitLeader(setup, 0, sensing, build_order.PlanCache(setup.rule))
     hop = leader.hops[0]
@@ -358,10 +353,7 @@ def test_a_hop_whose_placements_all_failed_starts_over_from_the_first_once_the_w
 
 def _leader_with_two_parked_bridges() -> tuple[World, UnitLeader, build_order.StreamPlan]:
     """ltoc1's unit 1 at its hop 2 -> 3, its two bridges parked and its other Catoms gone on (not in the world)."""
-    scenario = get_reconfiguration("ltoc1")
-    scaffold = scenario.initial_scaffold()
-    setup = ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold)
-    world = scaffold.world()
+    setup, world = _start("ltoc1")
     leader = UnitLeader(setup, 1, WorldSensing(world), build_order.PlanCache(setup.rule))
     hop = leader.hops[2]
     states = world.states.copy()
