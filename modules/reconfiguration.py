@@ -1164,7 +1164,8 @@ class ReconfigurationCatom(Catom):
         detour that keeps the goal reachable can end in one once the unit's next Catoms take their
         cells around it (seen on ltoc: the last Catom of a hop walled in beside the MM being built,
         the builder waiting for it). So the policy chooses among the motions on a shortest way. The
-        entry it left is read as taken (the next Catom of the unit arrives there), as A* reads it.
+        entry it left is read as taken (the next Catom of the unit arrives there), and the occupancy
+        as :meth:`_reading` gives it, first with the unit's final cells filled, as A* reads them.
         """
         assert self.cell is not None
         states = self.sensing.world.states
