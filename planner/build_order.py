@@ -179,24 +179,21 @@ def rule_window(region: frozenset[Cell], rules: MotionRules) -> frozenset[Cell]:
     return frozenset({(c[0] + o[0], c[1] + o[1], c[2] + o[2]) for c in region for o in rules.offsets(c[2] & 1)} | region)
 
 
-class _WindowMemo:
-    """Answers the searches ask again and again, by the occupancy of the window they read.
+class _ReachMemo:
+    """Reachability answers by (start, region, refill, occupancy the search reads): searches ask the same often.
 
-    A placement search asks what a Catom reaches and whether a Catom may leave for the same
-    situations over and over (every number of bridges it tries, every search of a hop that failed
-    and is searched again). The key holds the states of every cell the rules may read from the
-    region (and the ``no_pivot`` set), so an answer is reused only for the very same situation.
+    The key holds the states of every cell the rules may read from the region (and the
+    ``no_pivot`` set), so an answer is reused only for the very same situation.
     """
 
     LIMIT = 20_000
 
     def __init__(self) -> None:
         self._answers: dict[tuple, Reach] = {}
-        self._leaves: dict[tuple, bool] = {}
         self._windows: dict[tuple[int, int, str], np.ndarray] = {}
         self.hits = 0
 
-    def _occupancy(self, states: StateArray, rules: MotionRules, region: frozenset[Cell]) -> bytes:
+    def _window(self, states: StateArray, rules: MotionRules, region: frozenset[Cell]) -> np.ndarray:
         key = (hash(region), states.flat.size, rules.variant.name)
         found = self._windows.get(key)
         if found is None:
@@ -205,7 +202,7 @@ class _WindowMemo:
             if len(self._windows) > 4096:
                 self._windows.clear()
             self._windows[key] = found
-        return states.flat[found].tobytes()
+        return found
 
     def reach(
         self,
@@ -216,7 +213,8 @@ class _WindowMemo:
         refill: bool,
         no_pivot: frozenset[Cell],
     ) -> Reach:
-        key = (start, refill, hash(region), hash(no_pivot), self._occupancy(states, rules, region))
+        occupancy = states.flat[self._window(states, rules, region)].tobytes()
+        key = (start, refill, hash(region), hash(no_pivot), occupancy)
         found = self._answers.get(key)
         if found is not None:
             self.hits += 1
@@ -227,32 +225,8 @@ class _WindowMemo:
         self._answers[key] = found
         return found
 
-    def may_leave(self, states: StateArray, rules: MotionRules, cell: Cell, region: frozenset[Cell]) -> bool:
-        """Whether the structure stays in one piece without the Catom in ``cell``, judged inside the region's window.
 
-        Only the window's cells are looked at, the rest of the structure taken as connected: the
-        answer then depends on nothing outside it, which is what a cached plan is keyed on.
-        """
-        key = (cell, hash(region), self._occupancy(states, rules, region))
-        found = self._leaves.get(key)
-        if found is not None:
-            return found
-        window = rule_window(region, rules)
-
-        def inside(c: Cell) -> bool:
-            return c in window and states.get(c) == OCCUPIED
-
-        def escapes(c: Cell) -> bool:
-            return any(n not in window for n in neighbours(c))
-
-        found = connected_without(cell, inside, escapes)
-        if len(self._leaves) >= self.LIMIT:
-            self._leaves.clear()
-        self._leaves[key] = found
-        return found
-
-
-_MEMO = _WindowMemo()
+_MEMO = _ReachMemo()
 
 
 def cached_reach(
@@ -561,8 +535,21 @@ class _Search:
         return self.states.get(cell) == OCCUPIED
 
     def may_leave(self, cell: Cell) -> bool:
-        """The structure stays in one piece without the Catom in ``cell`` (other units' Catoms included)."""
-        return _MEMO.may_leave(self.states, self.rules, cell, self.task.region)
+        """The structure stays in one piece without the Catom in ``cell`` (other units' Catoms included).
+
+        Only the cells the rules read around the region are looked at, the rest of the structure
+        taken as connected: the answer then depends on nothing outside that window, which is what
+        a cached plan is keyed on.
+        """
+        window = rule_window(self.task.region, self.rules)
+
+        def inside(c: Cell) -> bool:
+            return c in window and self.states.get(c) == OCCUPIED
+
+        def escapes(c: Cell) -> bool:
+            return any(n not in window for n in neighbours(c))
+
+        return connected_without(cell, inside, escapes)
 
     def admissible(self, phase: Phase, bridges: tuple[Cell, ...], taken: Cell | None = None) -> bool:
         return self.check is None or self.check(phase, self.states, taken, bridges, self.budget)
