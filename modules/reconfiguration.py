@@ -33,8 +33,8 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from collections.abc import Iterable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Protocol
@@ -1169,22 +1169,17 @@ class ReconfigurationCatom(Catom):
         """
         assert self.cell is not None
         states = self.sensing.world.states
-        states.set(self.cell, EMPTY)
-        filled = leg.refill if leg.refill is not None and states.get(leg.refill) == EMPTY else None
-        if filled is not None:
-            states.set(filled, OCCUPIED)
-        no_pivot = frozenset() if leg.refill is None else frozenset({leg.refill})
-        try:
-            for fills in self._readings(leg):
-                with self._reading(leg, fills):
-                    ways = self._closer(leg, targets, no_pivot | fills)
-                if ways or not fills:
-                    return ways - fills - {filled}
-            return set()
-        finally:
-            if filled is not None:
-                states.set(filled, EMPTY)
-            states.set(self.cell, OCCUPIED)
+        refill = frozenset() if leg.refill is None else frozenset({leg.refill})
+        ways: set[Cell] = set()
+        with states.reading(empty=[self.cell]):
+            filled = {c for c in refill if states.get(c) == EMPTY}  # the entry, read as taken (it may be the cell just left)
+            with states.reading(occupied=filled):
+                for fills in self._readings(leg):
+                    with self._reading(leg, fills):
+                        ways = self._closer(leg, targets, refill | fills)
+                    if ways:
+                        return ways - fills - filled
+        return ways
 
     def _closer(self, leg: _Leg, targets: list[Cell], no_pivot: frozenset[Cell]) -> set[Cell]:
         """Those of ``targets`` in the region from which the goal is fewer motions away than from here."""
@@ -1202,8 +1197,7 @@ class ReconfigurationCatom(Catom):
         """The cells to read as filled when looking for a way: the unit's final cells first, then none."""
         return (leg.fills, frozenset()) if leg.fills else (frozenset(),)
 
-    @contextmanager
-    def _reading(self, leg: _Leg, fills: frozenset[Cell]) -> Iterator[None]:
+    def _reading(self, leg: _Leg, fills: frozenset[Cell]) -> AbstractContextManager[None]:
         """The occupancy a way is planned on: ``fills`` taken (never pivots), and a held Catom's goal empty.
 
         Unit-mates fill the unit's final cells while this Catom is on its way past them: a way that
@@ -1212,20 +1206,7 @@ class ReconfigurationCatom(Catom):
         ahead reaches the goal, which leaves it first: read as taken, the goal would leave the Catom
         without a way for a round, and a policy leg would give up to A* there and then.
         """
-        states = self.sensing.world.states
-        filled = [c for c in fills if states.get(c) == EMPTY]
-        gone = leg.held and states.get(leg.goal) == OCCUPIED
-        for cell in filled:
-            states.set(cell, OCCUPIED)
-        if gone:
-            states.set(leg.goal, EMPTY)
-        try:
-            yield
-        finally:
-            for cell in filled:
-                states.set(cell, EMPTY)
-            if gone:
-                states.set(leg.goal, OCCUPIED)
+        return self.sensing.world.states.reading(occupied=fills, empty=[leg.goal] if leg.held else [])
 
     def _stop(self) -> None:
         """The policy's leg is over: at the goal, or A* takes over from here."""

@@ -510,15 +510,9 @@ class _Search:
         A bridge stands while the rest of the unit passes, and meanwhile other units build their
         MMs beside it: its way out must not need those cells empty, nor a Catom in them.
         """
-        filled = [c for c in self.may_fill if self.states.get(c) == EMPTY]
-        for cell in filled:
-            self.states.set(cell, OCCUPIED)
-        try:
+        with self.states.reading(occupied=self.may_fill):
             self.budget.spend()
             return _MEMO.reach(self.states, self.rules, bridge, self.task.region, False, self.leaving_no_pivot)
-        finally:
-            for cell in filled:
-                self.states.set(cell, EMPTY)
 
     def reach(self, start: Cell) -> Reach:
         self.budget.spend()

@@ -9,6 +9,7 @@ mover inside the grid has an entry, marked ``OUTSIDE`` beyond the grid's border.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -77,6 +78,27 @@ class StateArray:
 
     def get(self, cell: Cell) -> int:
         return int(self.flat[self.index(cell)])
+
+    @contextmanager
+    def reading(self, occupied: Iterable[Cell] = (), empty: Iterable[Cell] = ()) -> Iterator[None]:
+        """For a while, the empty ones of ``occupied`` read as occupied and the occupied ones of ``empty`` as empty.
+
+        What a search asks "what if" on (a Catom gone from its cell, cells about to be filled); the
+        states are as they were afterwards.
+        """
+        filled = [i for i in map(self.index, occupied) if self.flat[i] == EMPTY]
+        cleared = [i for i in map(self.index, empty) if self.flat[i] == OCCUPIED]
+        for i in filled:
+            self.flat[i] = OCCUPIED
+        for i in cleared:
+            self.flat[i] = EMPTY
+        try:
+            yield
+        finally:
+            for i in filled:
+                self.flat[i] = EMPTY
+            for i in cleared:
+                self.flat[i] = OCCUPIED
 
     def neighbourhood(self, rules: MotionRules, cell: Cell) -> bytes:
         """The states of the cells ``rules`` reads around ``cell``, as the rules' cache key."""
