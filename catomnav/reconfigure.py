@@ -13,9 +13,11 @@ come at the start of the next. A round goes:
    it, until nothing is left (or ``MESSAGE_HOPS`` times);
 4. the world carries out the round's motions together (``RoundAuthority.end_round``).
 
-The plan is G3's two-stage max-flow (``planner.maxflow.plan_two_stage``); the firmware carries it
-out (``modules.reconfiguration``). When no Catom has moved for ``stall_rounds`` rounds while units
-are still pending, the run stops and reports who waits for whom (``Stall``) instead of hanging.
+The plan is G3's two-stage max-flow (``planner.maxflow.plan_two_stage``), its global flow the one
+that spreads units over the MMs (``flow="spread"``, the default) or the original's Edmonds-Karp
+flow (``flow="edmonds-karp"``); the firmware carries it out (``modules.reconfiguration``). When no
+Catom has moved for ``stall_rounds`` rounds while units are still pending, the run stops and
+reports who waits for whom (``Stall``) instead of hanging.
 
 Transports (``messaging.rounds``): ``memory`` keeps every message in this process; ``zenoh`` sends
 every one through Zenoh sessions on loopback (the world on a hub, the Catoms on client sessions) and
@@ -50,6 +52,7 @@ from .sim.world_authority import RoundAuthority, is_connected
 
 TRANSPORTS = ("memory", "zenoh")
 FAULT_KINDS = ("connector", "module", "cell")
+FLOWS = ("spread", "edmonds-karp")  # the global flow of the plan (see ``plan_two_stage``)
 STALL_ROUNDS = 150
 LIVELOCK_ROUNDS = 5 * STALL_ROUNDS  # Catoms moving all that time without one reaching its cell: going round in circles
 MESSAGE_HOPS = 8  # a round's module-to-module messages are answered within it, up to this many hops deep
@@ -67,6 +70,7 @@ class ReconfigureConfig:
     target: str | None = None
     method: str = "astar"
     transport: str = "memory"
+    flow: str = "spread"
     faults: int = 0
     kind: str = "connector"
     seed: int = 0
@@ -81,6 +85,8 @@ class ReconfigureConfig:
             raise ValueError("give either a scenario or both an initial and a target MM set")
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.flow not in FLOWS:
+            raise ValueError(f"flow must be one of {', '.join(FLOWS)}, got {self.flow!r}")
         if self.transport not in TRANSPORTS:
             raise ValueError(f"transport must be one of {', '.join(TRANSPORTS)}, got {self.transport!r}")
         if self.kind not in FAULT_KINDS:
@@ -122,6 +128,7 @@ class ReconfigureResult:
     scenario: str
     method: str
     transport: str
+    flow: str
     catoms: int
     units: int
     units_moved: int
@@ -167,6 +174,7 @@ class ReconfigureResult:
             "scenario": self.scenario,
             "method": self.method,
             "transport": self.transport,
+            "flow": self.flow,
             "connected": self.connected,
             "denials": self.denials,
             "faults": self.faults,
@@ -252,7 +260,7 @@ class Reconfiguration:
     def prepare(self) -> None:
         config = self.config
         self.scenario = config.scenario_of()
-        self.plan = plan_two_stage(self.scenario.initial, self.scenario.target)
+        self.plan = plan_two_stage(self.scenario.initial, self.scenario.target, spread=config.flow == "spread")
         self.scaffold = self.scenario.initial_scaffold()
         self.faults = draw_faults(self.scaffold, self.plan, config.faults, config.kind, config.seed)
         self.policy = load_policy(config.policy) if config.method == "rl" else None
@@ -348,6 +356,7 @@ class Reconfiguration:
             scenario=scenario.name,
             method=config.method,
             transport=config.transport,
+            flow=config.flow,
             catoms=len(world),
             units=len(plan.moves),
             units_moved=sum(leader.finished for leader in leaders),

@@ -10,7 +10,12 @@ Two planners of planners.md, both centralised and deterministic:
 
 Both use scipy's Edmonds-Karp with nodes numbered "super nodes first, then MMs in lexicographic
 (X, Y, Z) order", which is the neighbour order of the original code's ``std::map`` and makes ties
-deterministic. Flows are then turned into unit moves (:class:`UnitMove`), the MM sequence each
+deterministic. G3's global flow is by default :func:`spread_flow`'s instead: a maximum flow of the
+same capacities, of the fewest MM hops in all, that counts the queue at each MM (units cross an MM
+one at a time); on ltoc the original's flow sends 7 units through one MM while two parallel
+columns of the same length stay unused.
+
+Flows are then turned into unit moves (:class:`UnitMove`), the MM sequence each
 dismantled unit follows, under three rules: a source leaves only after every unit that crosses it
 has left it (§4.3), a unit crosses a new MM only once it is built, and an MM is filled only after
 every unit that crosses it has left it. Surplus units (the target has fewer MMs than the initial
@@ -71,6 +76,67 @@ def edmonds_karp(
     flow = result.flow.tocoo()
     positive = {(order[i], order[j]): int(f) for i, j, f in zip(flow.row, flow.col, flow.data, strict=True) if f > 0}
     return int(result.flow_value), positive
+
+
+def spread_flow(
+    capacity: Mapping[tuple[Hashable, Hashable], int], order: Sequence[Hashable], source: Hashable, sink: Hashable
+) -> tuple[int, dict[tuple[Hashable, Hashable], int]]:
+    """A maximum flow that spreads the units over the nodes, for units that cross a node one at a time.
+
+    Of all maximum flows, one with the fewest edges between nodes in all (edges out of ``source``
+    and into ``sink`` are free), and of those, one where the units wait least: a unit that crosses a
+    node k units cross before it waits k crossings. Edmonds-Karp's flow is built of shortest
+    augmenting paths, but can send every unit through the same node while a parallel way of the
+    same length stays unused (and is not always shortest in all).
+
+    Successive shortest augmenting paths, one unit at a time, under the cost "edges times more than
+    all the waits could add up to, plus waits"; each found by Bellman-Ford (the residual graph has
+    negative arcs) in passes over the arcs in ``order``, so ties are deterministic. Returns the
+    flow value and the positive net flow of each edge, like :func:`edmonds_karp`.
+    """
+    index = {node: k for k, node in enumerate(order)}
+    edges = sorted((e for e, c in capacity.items() if c > 0), key=lambda e: (index[e[0]], index[e[1]]))
+    nodes = [x for x in order if x not in (source, sink)]
+    supply = sum(c for (u, _), c in capacity.items() if u == source)
+    edge_cost = 1 + len(nodes) * supply * supply  # more than the waits of any flow add up to
+    flow: Counter[Hashable] = Counter()  # units over each edge
+    crossed: Counter[Hashable] = Counter()  # units through each node
+    # a node x is split in two: (x, False) where units arrive, (x, True) where they leave
+    Arc = tuple[tuple[Hashable, bool], tuple[Hashable, bool], int, Counter[Hashable], Hashable, int]
+
+    def residual() -> Iterable[Arc]:
+        """Every residual arc, crossings first: tail, head, cost, and the counter entry it moves by +1 or -1."""
+        for x in nodes:
+            yield (x, False), (x, True), crossed[x], crossed, x, 1
+            if crossed[x]:
+                yield (x, True), (x, False), 1 - crossed[x], crossed, x, -1
+        for u, v in edges:
+            cost = 0 if u == source or v == sink else edge_cost
+            if flow[(u, v)] < capacity[(u, v)]:
+                yield (u, True), (v, False), cost, flow, (u, v), 1
+            if flow[(u, v)]:
+                yield (v, False), (u, True), -cost, flow, (u, v), -1
+
+    start, end = (source, True), (sink, False)
+    value = 0
+    while True:
+        distance = {start: 0}
+        via: dict[tuple[Hashable, bool], tuple[tuple[Hashable, bool], Counter[Hashable], Hashable, int]] = {}
+        changed = True
+        while changed:
+            changed = False
+            for tail, head, cost, counter, key, sign in residual():
+                if tail in distance and distance[tail] + cost < distance.get(head, math.inf):
+                    distance[head] = distance[tail] + cost
+                    via[head] = (tail, counter, key, sign)
+                    changed = True
+        if end not in distance:
+            return value, {e: f for e, f in flow.items() if f > 0}  # type: ignore[misc]
+        node = end
+        while node != start:
+            node, counter, key, sign = via[node]
+            counter[key] += sign
+        value += 1
 
 
 def cancel_cycles(flow: Mapping[tuple[MMCoord, MMCoord], int]) -> dict[tuple[MMCoord, MMCoord], int]:
@@ -215,12 +281,14 @@ def global_flow(
     supply: Mapping[MMCoord, int],
     entry_flow: Mapping[MMCoord, int],
     closed: Set[MMCoord] = frozenset(),
+    spread: bool = True,
 ) -> GlobalFlow:
     """The global flow with the capacities of §4.2 (n = number of MMs).
 
     s* -> source: its units; source -> any adjacent MM: n; between MMs that are neither source nor
     border: n both ways; any MM -> adjacent border MM: n; border -> t*: its entry flow. ``closed``
-    MMs (filled pores) are never entered.
+    MMs (filled pores) are never entered. With ``spread`` the maximum flow is :func:`spread_flow`'s
+    (units one at a time per MM, so queues count), else Edmonds-Karp's as in the original.
     """
     n = len(structure)
     border = set(entry_flow)
@@ -234,7 +302,8 @@ def global_flow(
             if u in supply or v in border or (u in plain and v in plain):
                 capacity[(u, v)] = n
     capacity.update({(b, SINK): k for b, k in entry_flow.items()})
-    value, flow = edmonds_karp(capacity, [SINK, SOURCE, *sorted(structure)], SOURCE, SINK)
+    solve = spread_flow if spread else edmonds_karp
+    value, flow = solve(capacity, [SINK, SOURCE, *sorted(structure)], SOURCE, SINK)
     return GlobalFlow(
         value,
         {s: flow.get((SOURCE, s), 0) for s in sorted(supply)},
@@ -562,13 +631,13 @@ def _report_blocked(state: _State, units: Counter[MMCoord], what: str) -> None:
         state.issues.append(f"{what}: no safe order for the units of {names} (leaving would disconnect the structure)")
 
 
-def _build_round(state: _State, iteration: int) -> tuple[int, list[MMCoord], dict[MMCoord, int]]:
+def _build_round(state: _State, iteration: int, spread: bool) -> tuple[int, list[MMCoord], dict[MMCoord, int]]:
     """One two-stage round: goal cover, global flow, then units in a safe order. Returns (value, border, entry)."""
     border = _border(state)
     covers = goal_cover(border, state.unbuilt())
     entry = {b: k for cover in covers for b, k in cover.entry_flow.items()}
     supply = {s: state.supply[s] for s in state.sources()}
-    flow = global_flow(state.present, supply, entry, state.filled)
+    flow = global_flow(state.present, supply, entry, state.filled, spread)
     unreachable = sorted(set(state.unbuilt()) - {p for cover in covers for p in cover.positions})
     if unreachable:
         listed = ", ".join(map(str, unreachable[:5])) + (" ..." if len(unreachable) > 5 else "")
@@ -636,11 +705,12 @@ def _fill_candidates(state: _State) -> list[MMCoord]:
     return [m for m in sorted(state.present) if m in state.target and state.is_open(m)]
 
 
-def plan_two_stage(initial: MMSetLike, target: MMSetLike, *, max_rounds: int = 8) -> ReconfigurationPlan:
+def plan_two_stage(initial: MMSetLike, target: MMSetLike, *, max_rounds: int = 8, spread: bool = True) -> ReconfigurationPlan:
     """G3 of planners.md §4: goal cover + global flow, repeated on what is left while a round helps.
 
     The first round is the original's single computation; later rounds (rarely needed) replan what
-    the first could not route, then surplus units fill target MMs.
+    the first could not route, then surplus units fill target MMs. ``spread``: the global flow is
+    :func:`spread_flow`'s rather than Edmonds-Karp's (``spread=False``: the original's flow).
     """
     start, goal = _as_map(initial), _as_map(target)
     state = _State.start(start, goal)
@@ -650,7 +720,7 @@ def plan_two_stage(initial: MMSetLike, target: MMSetLike, *, max_rounds: int = 8
     for iteration in range(max_rounds):
         before = len(state.drafts)
         if state.unbuilt() and state.sources():
-            value, border, entry = _build_round(state, iteration)
+            value, border, entry = _build_round(state, iteration, spread)
             if not round_flows:
                 first_border, first_entry = border, entry
             round_flows.append(value)

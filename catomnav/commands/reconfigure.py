@@ -11,7 +11,7 @@ from ..console import stderr as err_console
 from ..console import stdout as out_console
 from ..modules.reconfiguration import METHODS
 from ..policies.numpy_policy import PolicyFileError
-from ..reconfigure import FAULT_KINDS, TRANSPORTS, Reconfiguration, ReconfigureConfig, ReconfigureResult
+from ..reconfigure import FAULT_KINDS, FLOWS, TRANSPORTS, Reconfiguration, ReconfigureConfig, ReconfigureResult
 from ..render import render_before_after
 from ..sim.observation import LayoutMismatchError
 from ..sim.reconfiguration_scenarios import reconfiguration_names
@@ -39,6 +39,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", choices=METHODS, default="astar", help="how a Catom finds its way: rl (policy) or astar")
     p.add_argument("--transport", choices=TRANSPORTS, default="memory", help="memory (default) or zenoh")
     p.add_argument(
+        "--flow",
+        choices=FLOWS,
+        default="spread",
+        help="the plan's global flow: spread (default: the shortest max-flow, then the one where units queue least"
+        " at the MMs) or edmonds-karp (the original code's, which may send many units through one MM)",
+    )
+    p.add_argument(
         "--sessions", type=int, metavar="N", help="zenoh only: client sessions the Catoms are spread over (default: 2)"
     )
     p.add_argument("--faults", type=int, default=0, metavar="K", help="faults on the MMs the units cross (default: 0)")
@@ -65,6 +72,7 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
             target=args.target,
             method=args.method,
             transport=args.transport,
+            flow=args.flow,
             sessions=2 if args.sessions is None else args.sessions,
             faults=args.faults,
             kind=args.kind,
@@ -108,7 +116,7 @@ def print_table(result: ReconfigureResult) -> None:
     messages = data["messages"]
     rows = [
         ("scenario", f"{result.scenario} ({result.catoms} Catoms, {result.units} units)"),
-        ("method / transport", f"{result.method} / {result.transport}"),
+        ("method / transport / flow", f"{result.method} / {result.transport} / {result.flow}"),
         ("success", result.success),
         ("target reached", result.target_reached),
         ("units moved", f"{result.units_moved}/{result.units}"),

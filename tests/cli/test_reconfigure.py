@@ -8,6 +8,7 @@ import pytest
 
 from catomnav.cli import main
 from catomnav.planner import build_order
+from catomnav.reconfigure import Reconfiguration, ReconfigureConfig
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration, reconfiguration_names
 
 
@@ -33,6 +34,19 @@ def test_json_has_the_issue_keys_and_says_the_target_was_reached(capsys):
     assert data["success"] and data["target_reached"] and data["collisions"] == 0 and not data["deadlock"]
     assert data["units_moved"] == 1 and data["iterations"] == 1 and data["time_steps"] > 0
     assert data["messages"]["total"] == data["messages"]["module_to_module"] + data["messages"]["world"]
+
+
+def test_flow_picks_the_plan_s_global_flow_and_the_json_says_which(capsys):
+    for flow in ("spread", "edmonds-karp"):
+        code, out, _ = run(capsys, "reconfigure", "--scenario", "move-one-step", "--flow", flow, "--json")
+        assert code == 0 and json.loads(out)["flow"] == flow
+    crossings = {}
+    for flow in ("spread", "edmonds-karp"):
+        run_ = Reconfiguration(ReconfigureConfig(scenario="ltoc", flow=flow))
+        run_.prepare()
+        assert run_.plan is not None
+        crossings[flow] = sum((1, 0, 0) in move.path[1:-1] for move in run_.plan.moves)
+    assert crossings == {"spread": 4, "edmonds-karp": 7}
 
 
 def test_initial_and_target_may_be_mm_set_files(capsys, tmp_path):

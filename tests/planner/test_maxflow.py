@@ -1,8 +1,11 @@
 """Meta-module flow planners (planners.md §2, §4): hand-computed flow rows, determinism, anchors."""
 
 import random
+from collections import Counter
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from catomnav.planner.maxflow import (
     SINK,
@@ -19,6 +22,7 @@ from catomnav.planner.maxflow import (
     mm_neighbours,
     plan_two_stage,
     plan_unit_capacity,
+    spread_flow,
 )
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration, reconfiguration_names
 
@@ -45,6 +49,50 @@ def test_edmonds_karp_takes_the_first_shortest_path_in_node_order():
         {(SOURCE, "x"): 1, ("x", "a"): 1, ("a", SINK): 1},
     )
     assert edmonds_karp(capacity, [SINK, SOURCE, "x", "b", "a"], SOURCE, SINK)[1][("x", "b")] == 1
+
+
+def length_and_waits(flow: dict) -> tuple[int, int]:
+    """What spread_flow minimises, in this order: edges between nodes, then waits.
+
+    A unit waits k crossings at a node that k units cross before it.
+    """
+    crossed: Counter = Counter()
+    edges = 0
+    for (u, v), f in flow.items():
+        crossed[v] += f if v != SINK else 0
+        edges += f if u != SOURCE and v != SINK else 0
+    return edges, sum(k * (k - 1) // 2 for k in crossed.values())
+
+
+def test_spread_flow_sends_units_both_ways_where_edmonds_karp_queues_them_at_one_node():
+    # x -> a -> t and x -> b -> t are equally short: Edmonds-Karp sends both units through a, where the
+    # second waits for the first; spreading sends one each way; a longer way stays unused
+    capacity = {(SOURCE, "x"): 2, ("x", "a"): 9, ("x", "b"): 9, ("x", "c"): 9, ("c", "d"): 9}
+    capacity |= {("a", SINK): 9, ("b", SINK): 9, ("d", SINK): 9}
+    order = [SINK, SOURCE, "x", "a", "b", "c", "d"]
+    assert edmonds_karp(capacity, order, SOURCE, SINK)[1][("x", "a")] == 2
+    assert spread_flow(capacity, order, SOURCE, SINK) == (
+        2,
+        {(SOURCE, "x"): 2, ("x", "a"): 1, ("a", SINK): 1, ("x", "b"): 1, ("b", SINK): 1},
+    )
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_spread_flow_is_a_maximum_flow_no_longer_and_no_more_queued_than_edmonds_karp(data):
+    nodes = ["a", "b", "c", "d", "e"]
+    pairs = [(u, v) for u in nodes for v in nodes if u != v]
+    capacity = {e: data.draw(st.integers(0, 3)) for e in data.draw(st.lists(st.sampled_from(pairs), unique=True))}
+    capacity.update({(SOURCE, u): data.draw(st.integers(0, 3)) for u in data.draw(st.sets(st.sampled_from(nodes)))})
+    capacity.update({(u, SINK): data.draw(st.integers(0, 3)) for u in data.draw(st.sets(st.sampled_from(nodes)))})
+    order = [SINK, SOURCE, *nodes]
+    value, flow = spread_flow(capacity, order, SOURCE, SINK)
+    reference, shortest = edmonds_karp(capacity, order, SOURCE, SINK)
+    assert value == reference
+    assert all(0 < f <= capacity[e] for e, f in flow.items())
+    for u in nodes:  # conservation at every node
+        assert sum(f for (a, _), f in flow.items() if a == u) == sum(f for (_, b), f in flow.items() if b == u)
+    assert length_and_waits(flow) <= length_and_waits(cancel_cycles(shortest))
 
 
 def test_cancel_cycles_keeps_the_path_and_drops_the_circulation():
@@ -265,6 +313,16 @@ def test_ltoc_matches_the_measured_anchors():
     g1 = plan_unit_capacity(scenario.initial, scenario.target)
     # the original's tail was 2,1,1,1 (8 iterations); its tree ties are timing-dependent, ours give 1,1,1,1,1
     assert g1.round_flows[:4] == (6, 3, 3, 3) and sum(g1.round_flows) == 20 and len(g1.round_flows) == 9
+
+
+def test_ltoc_units_go_up_all_four_columns_rather_than_queue_at_one_mm():
+    """Edmonds-Karp's flow sends 7 of ltoc's units through MM (1,0,0) and none up the two columns at y = 1."""
+    scenario = get_reconfiguration("ltoc")
+    plans = {spread: plan_two_stage(scenario.initial, scenario.target, spread=spread) for spread in (False, True)}
+    crossings = {spread: Counter(m for move in plan.moves for m in move.path[1:-1]) for spread, plan in plans.items()}
+    assert crossings[False][(1, 0, 0)] == 7 and crossings[False][(0, 1, 2)] == crossings[False][(1, 1, 2)] == 0
+    assert max(crossings[True].values()) == 5 and crossings[True][(0, 1, 2)] == crossings[True][(1, 1, 2)] == 2
+    assert sum(crossings[True].values()) == sum(crossings[False].values())  # no longer in all
 
 
 def test_humanoid_and_line_match_the_measured_anchors():
