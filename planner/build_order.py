@@ -37,6 +37,7 @@ from ..sim.motion_rules import DEFAULT_RULE, EMPTY, OCCUPIED, MotionRules, motio
 from ..sim.world import StateArray
 
 MAX_BRIDGES = 3
+LONG_WAY = 6  # motions from entry to exit past which a stream plan is weighed against one with a bridge more
 BRANCHING = 30  # candidate cells tried per choice, best first
 BUDGET = 60000  # reachability searches per plan (its checks included) before the search gives up
 
@@ -726,6 +727,12 @@ def plan_stream(
 ) -> StreamPlan | None:
     """A plan for ``task`` on the occupancy ``states`` (the unit's own moving Catoms not in it), fewest bridges first.
 
+    Fewest bridges, unless the way past them is long: a stream from an entry to an exit whose way
+    takes more than ``LONG_WAY`` motions is weighed against the plan with one bridge more, and the
+    one with fewer motions in all kept (every Catom of the stream walks the way, each bridge twice).
+    A bridge placed on the way can cut it to half (seen on ltoc: 11 motions each without a bridge,
+    4 with two), and the Catoms then follow each other that much closer.
+
     ``check`` is asked about the intermediate occupancies (what must stay possible meanwhile, e.g.
     the previous hop's last Catoms getting through, see :class:`Upstream`). Catoms in ``no_pivot``
     may leave meanwhile: the plan never pivots on them (see :func:`reachable`); empty cells in
@@ -736,6 +743,7 @@ def plan_stream(
     do not do costs most where more do, and must not leave the search for more without budget.
     """
     rules = motion_rules(rule)
+    best: tuple[float, StreamPlan] | None = None  # (motions in all, plan) of a long way, to weigh
     for n_bridges in range(max_bridges + 1):
         spend = budget if isinstance(budget, Budget) else Budget(budget)
         search = _Search(states.copy(), rules, task, n_bridges, check, spend, no_pivot, may_fill)
@@ -743,11 +751,28 @@ def plan_stream(
             found = search.run()
         except _GiveUp:
             if spend is budget:
-                return None
+                break
             continue
-        if found is not None:
+        if found is None:
+            continue
+        if task.entry is None or task.exit is None:
             return found
-    return None
+        way = _stream_way(states, rules, task, found, no_pivot)
+        if best is not None:
+            return found if (task.count + n_bridges) * way < best[0] else best[1]
+        if way <= LONG_WAY:
+            return found
+        best = ((task.count + n_bridges) * way, found)
+    return None if best is None else best[1]
+
+
+def _stream_way(
+    states: StateArray, rules: MotionRules, task: StreamTask, plan: StreamPlan, no_pivot: frozenset[Cell]
+) -> float:
+    """Motions from the entry to the exit of ``task`` with ``plan``'s bridges standing."""
+    assert task.entry is not None and task.exit is not None
+    with states.reading(occupied=plan.bridges):
+        return reachable_stream(states, rules, task.entry, task.region, no_pivot).get(task.exit, math.inf)
 
 
 class PlanCache:

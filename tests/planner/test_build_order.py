@@ -6,6 +6,7 @@ import pytest
 
 from catomnav.modules.reconfiguration import FROM_PORE, ROOM, TO_PORE, ReconfigurationSetup, box_cells
 from catomnav.planner.build_order import (
+    LONG_WAY,
     Budget,
     Lookahead,
     Phase,
@@ -80,6 +81,30 @@ def test_a_left_hop_a_lone_catom_cannot_make_gets_bridges_and_every_catom_then_g
     found = plan_stream(states, task)
     assert found is not None and 1 <= len(found.bridges) <= 3
     assert sorted(found.unwind) == sorted(found.bridges)
+    assert replay_ok(states, task, found)
+
+
+def test_a_long_way_without_a_bridge_gives_way_to_a_bridge_that_shortens_it():
+    """On ltoc1, unit 0's hop 1 -> 2 can do without a bridge, each Catom taking 7 motions from entry to exit;
+    with one bridge it takes 5: 11 Catoms' walks of 5 (the bridge walks twice) are fewer than 10 of 7."""
+    setup, world = _setup("ltoc1")
+    states = _without_unit(setup, world, 0)
+    task = setup.task(0, 1, 2)
+    rules = motion_rules()
+    fewest = plan_stream(states, task, max_bridges=0)
+    found = plan_stream(states, task)
+    assert fewest is not None and found is not None and len(found.bridges) == 1
+    assert task.entry is not None and task.exit is not None
+
+    def way(plan: StreamPlan) -> int | None:
+        for cell in plan.bridges:
+            states.set(cell, OCCUPIED)
+        motions = reachable_stream(states, rules, task.entry, task.region).get(task.exit)
+        for cell in plan.bridges:
+            states.set(cell, EMPTY)
+        return motions
+
+    assert (way(fewest), way(found)) == (7, 5) and 7 > LONG_WAY
     assert replay_ok(states, task, found)
 
 
