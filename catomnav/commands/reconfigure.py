@@ -16,7 +16,8 @@ from ..render import render_before_after
 from ..sim.observation import LayoutMismatchError
 from ..sim.reconfiguration_scenarios import reconfiguration_names
 
-DESCRIPTION = """Plan a reconfiguration with the two-stage max-flow over meta-modules (G3 of the RePoSt/ASAPs code),
+DESCRIPTION = """Plan a reconfiguration with the two-stage max-flow over meta-modules (G3 of the RePoSt/ASAPs code;
+by default its global flow is the maximum flow that spreads the units over the MMs, see --flow),
 then carry it out: every Catom runs its firmware, units of 10 Catoms stream from MM to MM under the MM traffic light,
 each rotation guarded against the others, and the last MM of each stream builds the new MM. Time is counted in rounds
 (every Catom performs at most one rotation per round; the Catoms' messages to each other are answered within the

@@ -35,15 +35,16 @@ from catomnav.sim.world import Module, World
 from catomnav.sim.world_authority import contacts_message
 
 
-def _setup(name: str) -> ReconfigurationSetup:
-    return _start(name)[0]
+def _setup(name: str, spread: bool = True) -> ReconfigurationSetup:
+    return _start(name, spread)[0]
 
 
-def _start(name: str) -> tuple[ReconfigurationSetup, World]:
-    """A built-in scenario's set-up and its initial world."""
+def _start(name: str, spread: bool = True) -> tuple[ReconfigurationSetup, World]:
+    """A built-in scenario's set-up (``spread``: with the spread global flow) and its initial world."""
     scenario = get_reconfiguration(name)
     scaffold = scenario.initial_scaffold()
-    return ReconfigurationSetup.of(plan_two_stage(scenario.initial, scenario.target), scaffold), scaffold.world()
+    plan = plan_two_stage(scenario.initial, scenario.target, spread=spread)
+    return ReconfigurationSetup.of(plan, scaffold), scaffold.world()
 
 
 def _catom(setup: ReconfigurationSetup, world: World, node: int) -> ReconfigurationCatom:
@@ -191,7 +192,7 @@ def test_a_source_empties_only_if_the_rest_stays_connected():
 
 
 def test_a_source_waits_for_a_later_unit_that_has_set_out_to_pass_beside_it():
-    setup = _setup("ltoc")
+    setup = _setup("ltoc", spread=False)  # the original's flow, where a unit goes up the column past (0, 0, -1)
     under_column, passer = setup.plan.moves[6], setup.plan.moves[7]  # (0, 0, -1); up the column from (4, 0, -1)
     assert under_column.source == (0, 0, -1) and (0, 0, 0) in passer.path
     alone, passed_by = LightKeeper(setup, setup.keeper), LightKeeper(setup, setup.keeper)
