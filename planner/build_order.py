@@ -728,8 +728,9 @@ def plan_stream(
     """A plan for ``task`` on the occupancy ``states`` (the unit's own moving Catoms not in it), fewest bridges first.
 
     Fewest bridges, unless the way past them is long: a stream from an entry to an exit whose way
-    takes more than ``LONG_WAY`` motions is weighed against the plan with one bridge more, and the
-    one with fewer motions in all kept (every Catom of the stream walks the way, each bridge twice).
+    takes more than ``LONG_WAY`` motions is weighed against the next plan found with more bridges,
+    and the one with fewer motions in all kept (every Catom of the stream walks the way, each bridge
+    twice).
     A bridge placed on the way can cut it to half (seen on ltoc: 11 motions each without a bridge,
     4 with two), and the Catoms then follow each other that much closer.
 
