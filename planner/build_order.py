@@ -759,11 +759,12 @@ def plan_stream(
         if task.entry is None or task.exit is None:
             return found
         way = _stream_way(states, rules, task, found, no_pivot)
+        motions = (task.count + n_bridges) * way
         if best is not None:
-            return found if (task.count + n_bridges) * way < best[0] else best[1]
+            return found if motions < best[0] else best[1]
         if way <= LONG_WAY:
             return found
-        best = ((task.count + n_bridges) * way, found)
+        best = (motions, found)
     return None if best is None else best[1]
 
 
