@@ -97,7 +97,6 @@ RL_EXTRA = 4
 MAX_BACKOFF = 32  # a hop whose plan was not found is searched again after at most this many rounds with motions
 YIELD_AFTER = 4  # rounds without a way before a Catom gives way to an earlier unit's Catom it touches
 YIELD_PAUSE = 6  # rounds it then keeps still
-FRAME_GAP = 2.5  # block sizes from the Catom before it on its way, at least, for the next one to leave the frame
 
 _DIRECTION_NAMES = {d: name for name, d in MM_DIRECTIONS.items()}
 
@@ -486,9 +485,7 @@ class _Hop:
         once the one before is clear of the entry, or of the pore cell it left. Catoms leaving the
         source's frame go one at a time as far as the exit, the next setting out once the one before
         is there: the plan checked that the frame holds with them gone in that order (one leaving
-        while the one before was still on its way closed that way on every small scenario), unless
-        the leader finds, as things stand, that the way of the one before stands without the next
-        (:meth:`UnitLeader._frame_may_follow`). Bridges
+        while the one before was still on its way closed that way on every small scenario). Bridges
         and builders go one at a time, as their plan was checked.
         """
         task = self.task
@@ -529,8 +526,7 @@ class UnitLeader:
     a time, the second setting out once the first is clear of the entry (pore cell) and holding two
     motions short of the exit until the first has been taken on and is clear of it (the plan was
     checked for one at a time; the hold keeps the exit's neighbourhood as that check saw it); those
-    leaving the source frame set out, held, once the one before is at the exit, or far enough on a way
-    that stands without them. When a hop finds no such
+    leaving the source frame set out, held, once the one before is at the exit. When a hop finds no such
     plan (typically: its bridges and those of the next hop cannot stand together while Catoms still
     come through), it tries its other :func:`placements` in turn: borrowing the free MMs beside it
     (rooms, under their lights), or parking the unit on the filling cells of the next MM and making
@@ -704,7 +700,7 @@ class UnitLeader:
             if hop.plan is not None:
                 actions += self._release_holding(i, exit_taken)
                 can_start = hop.started < hop.task.count and (bool(hop.task.sources) or bool(hop.queue))
-                if can_start and (hop.flying or exit_taken) and (hop.may_follow() or self._frame_may_follow(i)):
+                if can_start and (hop.flying or exit_taken) and hop.may_follow():
                     actions.append(self._order_start(i, hold=True))
                 elif not hop.flying and not exit_taken:  # alone, towards a free exit
                     if can_start:
@@ -713,33 +709,6 @@ class UnitLeader:
                         actions.append(self._order_unwind(i))
             i += 1
         return actions
-
-    def _frame_may_follow(self, i: int) -> bool:
-        """Whether the next Catom of segment ``i``'s source frame may set out while the one before is on its way.
-
-        The plan let them leave one after the other, each at the exit before the next left: a Catom
-        leaving early can take away the pivot the one before still needs, or stand in its way. So it
-        may only once the one before is ``FRAME_GAP`` away from it and, with its cell empty, the
-        one before still has a way to the exit on the occupancy of the moment (other units' moving
-        Catoms no pivots). It then holds short of the exit, and of the one before, as every
-        follower does.
-        """
-        hop = self.hops[i]
-        plan, task = hop.plan, hop.task
-        if plan is None or hop.a != 0 or hop.from_pore or task.exit is None or len(hop.flying) != 1:
-            return False
-        (ahead,) = hop.flying
-        if not hop.n_bridges <= ahead < hop.started < task.count:
-            return False
-        world = self.sensing.world
-        cell = world.cell_of(self.unit.members[self.unit.cells.index(plan.sources[ahead])])
-        leaving = plan.sources[hop.started]
-        if math.dist(world_position(cell, 1.0), world_position(leaving, 1.0)) < FRAME_GAP:
-            return False
-        no_pivot = self.setup.transient(world, self.index, self.granted)
-        with world.states.reading(empty=[leaving]):
-            way = shortest_path(world.states, motion_rules(self.setup.rule), cell, task.exit, task.region, no_pivot=no_pivot)
-        return way is not None
 
     def _release_holding(self, i: int, exit_taken: bool) -> list[Action]:
         """Let the first Catom holding short of segment ``i``'s exit go on, once every one before it is there and gone."""

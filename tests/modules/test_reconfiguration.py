@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import math
 
 import pytest
 
@@ -11,7 +10,6 @@ from catomnav.messaging import WORLD_ID, Level, LightRelease, LightRequest, Moti
 from catomnav.messaging.rounds import MemoryRounds
 from catomnav.modules.reconfiguration import (
     CLEAR,
-    FRAME_GAP,
     FROM_PORE,
     HOLD,
     MAX_BACKOFF,
@@ -31,7 +29,6 @@ from catomnav.planner import build_order
 from catomnav.planner.maxflow import plan_two_stage
 from catomnav.planner.traffic_light import deadlock_in
 from catomnav.reconfigure import LIVELOCK_ROUNDS, ReconfigureConfig, WorldSensing, run_reconfiguration
-from catomnav.sim.lattice import world_position
 from catomnav.sim.motion_rules import EMPTY, OCCUPIED, motion_rules
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
 from catomnav.sim.world import Module, World
@@ -437,29 +434,20 @@ def test_catoms_passing_through_a_hop_follow_each_other_and_reach_its_exit_in_or
     assert reached and all(slots == sorted(slots) for slots in reached.values())  # it held until that one was there
 
 
-def test_catoms_leaving_the_source_frame_set_out_once_the_one_before_is_there_or_far_on_a_way_that_stands(monkeypatch):
-    flying: list[int] = []  # Catoms of the same source segment on their way when one set out held
-    early: list[tuple[float, bool]] = []  # for those setting out while one was: how far from it, and its way still there
+def test_catoms_leaving_the_source_frame_set_out_held_once_the_one_before_is_at_the_exit(monkeypatch):
+    held_starts: list[int] = []  # Catoms of the same source segment on their way when one set out held
     order_start = UnitLeader._order_start
 
     def recording(self, i, hold=False):
         hop = self.hops[i]
         if hold and hop.a == 0 and hop.task.exit is not None:
-            flying.append(len(hop.flying))
-            if hop.flying:
-                (ahead,) = hop.flying
-                world, leaving = self.sensing.world, hop.plan.sources[hop.started]
-                cell = world.cell_of(self.unit.members[self.unit.cells.index(hop.plan.sources[ahead])])
-                with world.states.reading(empty=[leaving]):
-                    way = build_order.shortest_path(world.states, motion_rules(), cell, hop.task.exit, hop.task.region)
-                early.append((math.dist(world_position(cell, 1.0), world_position(leaving, 1.0)), way is not None))
+            held_starts.append(len(hop.flying))
         return order_start(self, i, hold)
 
     monkeypatch.setattr(UnitLeader, "_order_start", recording)
-    result = run_reconfiguration(ReconfigureConfig(scenario="ltoc1", verify=True))
+    result = run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", verify=True))
     assert result.success and result.collisions == 0 and result.connected
-    assert set(flying) == {0, 1} and early  # some set out once the one before was at the exit, some before
-    assert all(gap >= FRAME_GAP and way for gap, way in early)
+    assert held_starts and set(held_starts) == {0}
 
 
 def _comparable(result) -> tuple:
