@@ -322,6 +322,14 @@ class LightKeeper:
     does not wait for this one, through the plan's dependencies): emptying the source first would
     hold it up at the MM next to it the whole time (on ltoc, the last unit to go up the first column
     waited 70 rounds at its foot while the MM under it was emptied).
+
+    An earlier unit whose path runs next to the source only at its own source, and that this move
+    does not wait for through the plan, may be gone ahead of while it has not set out: of two
+    sources side by side, the first to be free empties first and the other waits for it (two
+    sources beside each other never empty at once). Each unit is gone ahead of once at most, so a
+    source is not kept waiting by one neighbour after another. On ltoc the four sources of each
+    layer emptied in three waves of about 55 rounds in plan order; now the two that are not beside
+    each other go together, in two.
     """
 
     def __init__(self, setup: ReconfigurationSetup, node_id: int) -> None:
@@ -333,15 +341,25 @@ class LightKeeper:
         self.done: set[int] = set()
         self.emptying: dict[MMCoord, int] = {}  # sources whose unit has started leaving them -> that unit
         self.held: list[LightRequest] = []
+        sources = [s for s in plan.moves if s.empties_source]
         # per source move, the (earlier move, MM next to the source on its path) that must be passed first
-        self.passing_by = {s.index: _passing(s, plan.moves[: s.index]) for s in plan.moves if s.empties_source}
+        self.passing_by: dict[int, list[tuple[int, MMCoord]]] = {}
         self.coming_by: dict[int, list[tuple[int, MMCoord]]] = {}  # ... and the later ones, once they have set out
+        self.overtakable: dict[int, list[tuple[int, MMCoord]]] = {}  # earlier moves beside it that it may go ahead of, once
+        beside: dict[int, list[tuple[int, MMCoord]]] = {}  # earlier moves whose own source is next to it
+        for s in sources:
+            earlier = _passing(s, plan.moves[: s.index])
+            beside[s.index] = [(e, m) for e, m in earlier if m == plan.moves[e].source]
+            self.passing_by[s.index] = [p for p in earlier if p not in beside[s.index]]
         waits_for = {m.index: {d.move for d in m.after} | {e for e, _ in self.passing_by.get(m.index, ())} for m in plan.moves}
-        for s in plan.moves:
-            if s.empties_source:
-                later = [e for e in plan.moves[s.index + 1 :] if not _leads_to(waits_for, e.index, s.index)]
-                self.coming_by[s.index] = _passing(s, later)
-                waits_for[s.index].update(e for e, _ in self.coming_by[s.index])
+        for s in sources:
+            self.overtakable[s.index] = [(e, m) for e, m in beside[s.index] if not _leads_to(waits_for, s.index, e)]
+            self.passing_by[s.index] += [p for p in beside[s.index] if p not in self.overtakable[s.index]]
+            later = [e for e in plan.moves[s.index + 1 :] if not _leads_to(waits_for, e.index, s.index)]
+            self.coming_by[s.index] = _passing(s, later)
+            waits = self.passing_by[s.index] + self.overtakable[s.index] + self.coming_by[s.index]
+            waits_for[s.index].update(e for e, _ in waits)
+        self.overtaken: set[int] = set()  # moves a later one went ahead of: they are not overtaken again
         self.set_out: set[int] = set()  # units whose start was admitted
 
     def _met(self, move: int, mm: MMCoord | None) -> bool:
@@ -360,6 +378,11 @@ class LightKeeper:
             waits += [WaitLink(unit, e, m, light=False) for e, m in self.passing_by[unit] if not self._met(e, m)]
             waits += [
                 WaitLink(unit, e, m, light=False) for e, m in self.coming_by[unit] if e in self.set_out and not self._met(e, m)
+            ]
+            waits += [
+                WaitLink(unit, e, m, light=False)
+                for e, m in self.overtakable[unit]
+                if (e in self.set_out or e in self.overtaken) and not self._met(e, m)
             ]
         near = [n for n in (mm, *mm_neighbours(mm)) if self.emptying.get(n, unit) != unit]
         waits += [WaitLink(unit, self.emptying[n], n, light=False) for n in near]
@@ -388,6 +411,7 @@ class LightKeeper:
             self.set_out.add(msg.unit)
             if move.empties_source:
                 self.emptying[move.source] = msg.unit
+                self.overtaken.update(e for e, _ in self.overtakable[msg.unit] if e not in self.set_out)
         return self.coordinator.handle(msg)
 
     def on_release(self, msg: LightRelease) -> list[LightGrant]:

@@ -26,7 +26,7 @@ from catomnav.modules.reconfiguration import (
 )
 from catomnav.modules.runtime import VirtualClock
 from catomnav.planner import build_order
-from catomnav.planner.maxflow import plan_two_stage
+from catomnav.planner.maxflow import mm_neighbours, plan_two_stage
 from catomnav.planner.traffic_light import deadlock_in
 from catomnav.reconfigure import LIVELOCK_ROUNDS, ReconfigureConfig, WorldSensing, run_reconfiguration
 from catomnav.sim.motion_rules import EMPTY, OCCUPIED, motion_rules
@@ -205,6 +205,30 @@ def test_a_source_waits_for_a_later_unit_that_has_set_out_to_pass_beside_it():
     passed_by.done.add(passer.index)
     grants = passed_by.on_release(_release(passed_by, passer.index, passer.source))
     assert under_column.index in [g.unit for g in grants]  # it went by: the source empties now
+
+
+def test_a_source_goes_ahead_of_an_earlier_one_beside_it_that_has_not_set_out():
+    setup = _setup("ltoc")
+    first, beside_first, beside_both, opposite = (setup.plan.moves[i] for i in (2, 3, 4, 5))
+    assert [m.source for m in (first, beside_first, beside_both, opposite)] == [(5, 0, -1), (5, 0, 0), (5, 1, -1), (5, 1, 0)]
+    keeper = LightKeeper(setup, setup.keeper)
+    assert keeper.on_request(_request(keeper, first.index, first.source))
+    assert keeper.on_request(_request(keeper, opposite.index, opposite.source))  # not beside the first: it need not wait
+    assert keeper.on_request(_request(keeper, beside_first.index, beside_first.source)) == []
+    assert {link.blocker for link in keeper.wait_links() if link.unit == beside_first.index} == {first.index, opposite.index}
+
+
+def test_a_source_that_was_gone_ahead_of_once_is_not_gone_ahead_of_again():
+    setup = _setup("ltoc")
+    overtaken, second, first = (setup.plan.moves[i] for i in (14, 15, 16))  # (2, 0, -1) between (2, 0, 0) and (2, 1, -1)
+    assert {second.source, first.source} <= set(mm_neighbours(overtaken.source))
+    fresh, keeper = LightKeeper(setup, setup.keeper), LightKeeper(setup, setup.keeper)
+    for k in (fresh, keeper):
+        k.done.update(range(overtaken.index))  # every unit before them is done
+    assert fresh.on_request(_request(fresh, second.index, second.source))  # alone, it may go first
+    assert keeper.on_request(_request(keeper, first.index, first.source))
+    assert keeper.on_request(_request(keeper, second.index, second.source)) == []
+    assert any(link.unit == second.index and link.blocker == overtaken.index for link in keeper.wait_links())
 
 
 def test_a_waiting_cycle_is_reported_as_a_deadlock():
