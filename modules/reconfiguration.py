@@ -91,8 +91,6 @@ EVERY_ROOM = 4  # a segment borrows all of its ``rooms`` at once
 ROOM = 8  # flags // ROOM: 1 + which one of the segment's ``rooms`` it borrows (0: none)
 FLAGS = 128  # flags of a segment are below this
 CLEAR_DISTANCE = 1.7  # block sizes from the entry: two motions away, past the nearest such cells, the next Catom may come
-HOLD_FROM_EXIT = 2.5  # block sizes: a held Catom stops once it stands this near the exit (on the 2.45 shell or nearer)
-HOLD_FROM_MATES = 2.7  # ... or this near a unit-mate on its way (on the 2.65 shell or nearer)
 BOX = (range(-1, 3), range(-1, 2), range(0, 4))  # the 48-cell box an MM owns, as offsets from its seed
 RL_SLACK = 2  # a policy leg may take this many times the A* length (plus RL_EXTRA) before A* takes over
 RL_EXTRA = 4
@@ -1052,21 +1050,16 @@ class ReconfigurationCatom(Catom):
         self._tell_leader(leg.step)
 
     def _holding(self) -> bool:
-        """Held, and standing within ``HOLD_FROM_EXIT`` of the goal or ``HOLD_FROM_MATES`` of a unit-mate on its way.
+        """Held, and one more motion could bring it nearer the goal, or a unit-mate on its way, than two motions.
 
         A follower keeps its distance to the Catoms ahead of it (else, on a narrow way, it can take
-        the cell the one ahead needs, seen on ltoc) and to the exit, which the one ahead leaves. It
-        waits one shell nearer the exit than the mates, so that once let go it has a motion less to
-        make (ltoc 795 -> 780 rounds with A*, 834 -> 788 with the policy); one shell nearer the
-        mates as well stalled humanoid, two units walling each other in.
+        the cell the one ahead needs, seen on ltoc) and to the exit, which the one ahead leaves.
         """
         leg = self.leg
         if leg is None or not leg.held or self.cell is None:
             return False
         here = world_position(self.cell, 1.0)
-        if math.dist(here, world_position(leg.goal, 1.0)) < HOLD_FROM_EXIT:
-            return True
-        return any(math.dist(here, world_position(c, 1.0)) < HOLD_FROM_MATES for c in self._movers(leg))
+        return any(math.dist(here, world_position(c, 1.0)) < CLEAR_DISTANCE + 1.0 for c in (leg.goal, *self._movers(leg)))
 
     def _movers(self, leg: _Leg) -> list[Cell]:
         """Where the unit-mates in the leg's region are that moved in the last ``MOVER_MEMORY`` rounds with motions.

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import math
 
 import pytest
 
@@ -30,7 +29,6 @@ from catomnav.planner import build_order
 from catomnav.planner.maxflow import mm_neighbours, plan_two_stage
 from catomnav.planner.traffic_light import deadlock_in
 from catomnav.reconfigure import LIVELOCK_ROUNDS, ReconfigureConfig, WorldSensing, run_reconfiguration
-from catomnav.sim.lattice import world_position
 from catomnav.sim.motion_rules import EMPTY, OCCUPIED, motion_rules
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
 from catomnav.sim.world import Module, World
@@ -120,32 +118,6 @@ def test_a_catom_told_to_follow_plans_its_way_as_if_the_one_ahead_had_left_the_g
     assert alone._astar_step(alone.leg) is None  # its goal is taken: no way yet
     assert following._astar_step(following.leg) is not None  # the one ahead leaves it before it gets there
     assert world.states.get(task.exit) == OCCUPIED  # the occupancy is left as found
-
-
-def test_a_held_catom_comes_nearer_the_exit_than_a_unit_mate_on_its_way():
-    setup, world = _start("move-one-step")
-    task = setup.task(0, 0, 1)
-    mate, move = next((n, m) for n in setup.units[0].members for m in world.motions(n) if m.target in task.region)
-    node = next(n for n in setup.units[0].members if n != mate)
-    catom = _catom(setup, world, node)
-    catom.cell = world.cell_of(node)
-    catom._start_leg(step_code(0, 1, 1 + HOLD), task.exit)
-    assert catom.leg is not None and catom.leg.held
-
-    def distance(a, b) -> float:
-        return math.dist(world_position(a, 1.0), world_position(b, 1.0))
-
-    def holds_at(cell) -> bool:
-        catom.cell = cell
-        return catom._holding()
-
-    assert catom._movers(catom.leg) == []  # seen standing: not on its way
-    shell = {round(distance(c, task.exit), 2): c for c in task.region}
-    assert holds_at(shell[2.45]) and not holds_at(shell[2.65])  # HOLD_FROM_EXIT
-    world.apply(move)
-    catom.sensing.version += 1  # a round with motions: the mate is seen moving
-    beside_mate = next(c for c in task.region if round(distance(c, move.target), 2) == 2.65 and distance(c, task.exit) > 2.7)
-    assert holds_at(beside_mate)  # HOLD_FROM_MATES
 
 
 def test_a_catom_on_its_way_keeps_clear_of_the_final_cells_its_unit_mates_fill_meanwhile():
