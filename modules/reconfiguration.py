@@ -91,12 +91,15 @@ EVERY_ROOM = 4  # a segment borrows all of its ``rooms`` at once
 ROOM = 8  # flags // ROOM: 1 + which one of the segment's ``rooms`` it borrows (0: none)
 FLAGS = 128  # flags of a segment are below this
 CLEAR_DISTANCE = 1.7  # block sizes from the entry: two motions away, past the nearest such cells, the next Catom may come
+HOLD_FROM_EXIT = 2.5  # block sizes: a held Catom comes no nearer the exit (the shell at 2.45 is taken from it)
+HOLD_FROM_MATES = 2.7  # ... nor a unit-mate on its way (the shell at 2.65 too)
 BOX = (range(-1, 3), range(-1, 2), range(0, 4))  # the 48-cell box an MM owns, as offsets from its seed
 RL_SLACK = 2  # a policy leg may take this many times the A* length (plus RL_EXTRA) before A* takes over
 RL_EXTRA = 4
 MAX_BACKOFF = 32  # a hop whose plan was not found is searched again after at most this many rounds with motions
 YIELD_AFTER = 4  # rounds without a way before a Catom gives way to an earlier unit's Catom it touches
 YIELD_PAUSE = 6  # rounds it then keeps still
+MAKE_ROOM_AFTER = 12  # rounds a held Catom waits before it makes room for the unit-mate ahead of it
 
 _DIRECTION_NAMES = {d: name for name, d in MM_DIRECTIONS.items()}
 
@@ -875,6 +878,7 @@ class _Leg:
     held: bool = False  # hold two motions short of the goal until the leader says go on
     pause: int = 0  # rounds to stay put after giving way
     fills: frozenset[Cell] = frozenset()  # the unit's final cells in the region, which unit-mates fill meanwhile
+    held_for: int = 0  # rounds it has held since it last made room
 
 
 class ReconfigurationCatom(Catom):
@@ -1050,16 +1054,65 @@ class ReconfigurationCatom(Catom):
         self._tell_leader(leg.step)
 
     def _holding(self) -> bool:
-        """Held, and one more motion could bring it nearer the goal, or a unit-mate on its way, than two motions.
+        """Held, and standing within ``HOLD_FROM_EXIT`` of the goal or ``HOLD_FROM_MATES`` of a unit-mate on its way.
 
         A follower keeps its distance to the Catoms ahead of it (else, on a narrow way, it can take
-        the cell the one ahead needs, seen on ltoc) and to the exit, which the one ahead leaves.
+        the cell the one ahead needs, seen on ltoc) and to the exit, which the one ahead leaves. It
+        waits one shell nearer the exit than the mates, so that once let go it has a motion less to
+        make; where that still brings it in the way of the one ahead, it makes room (:meth:`_make_room`).
         """
         leg = self.leg
         if leg is None or not leg.held or self.cell is None:
             return False
         here = world_position(self.cell, 1.0)
-        return any(math.dist(here, world_position(c, 1.0)) < CLEAR_DISTANCE + 1.0 for c in (leg.goal, *self._movers(leg)))
+        if math.dist(here, world_position(leg.goal, 1.0)) < HOLD_FROM_EXIT:
+            return True
+        return any(math.dist(here, world_position(c, 1.0)) < HOLD_FROM_MATES for c in self._movers(leg))
+
+    def _make_room(self, leg: _Leg) -> Motion | None:
+        """Held long beside a unit-mate nearer the goal that it walls in or alone holds on: the motion that frees it.
+
+        A held Catom waits for the one ahead of it to reach the goal, so standing where that one has
+        no motion, or cannot leave without cutting this Catom off the structure, is a deadlock.
+        Keeping away from unit-mates on their way does not rule it out: two Catoms decide on the
+        same occupancy and move in the same round, and the one ahead may have stood still too
+        long to count as on its way (seen on humanoid and humanoid3d with nearer holds).
+        """
+        assert self.cell is not None and self.unit is not None
+        leg.held_for += 1
+        if leg.held_for < MAKE_ROOM_AFTER:
+            return None
+        world, states, rules = self.sensing.world, self.sensing.world.states, self.rules
+        goal = world_position(leg.goal, 1.0)
+        mine = math.dist(world_position(self.cell, 1.0), goal)
+        contacts = [c for c in neighbours(self.cell) if world.module_at(c) is not None]
+        ahead = []
+        for cell in (*neighbours(self.cell), *second_ring(self.cell)):
+            mate = world.module_at(cell)
+            if mate is None or cell not in leg.region or cell in leg.fills or self.setup.unit_of.get(mate) != self.unit:
+                continue
+            if math.dist(world_position(cell, 1.0), goal) < mine and (
+                contacts == [cell] or not feasible_motions(states, rules, mate, cell, NO_FAULTS)
+            ):
+                ahead.append((mate, cell))
+        if not ahead:
+            return None
+        moves = [
+            m
+            for m in feasible_motions(states, rules, self.node_id, self.cell, NO_FAULTS)
+            if m.target in leg.region and (self.cell, m.target) not in leg.blocked and self._onward(m.target)
+        ]
+        back = leg.trail[-2] if len(leg.trail) > 1 else None
+        freed = {cell for _, cell in ahead}
+        for move in sorted(moves, key=lambda m: (m.target != back, -math.dist(world_position(m.target, 1.0), goal))):
+            with states.reading(empty=[self.cell], occupied=[move.target]):
+                held_on = any(states.get(c) == OCCUPIED and c not in freed for c in neighbours(move.target))
+                if held_on and all(feasible_motions(states, rules, mate, cell, NO_FAULTS) for mate, cell in ahead):
+                    leg.held_for = 0
+                    leg.pause = YIELD_PAUSE
+                    leg.path = None
+                    return move
+        return None
 
     def _movers(self, leg: _Leg) -> list[Cell]:
         """Where the unit-mates in the leg's region are that moved in the last ``MOVER_MEMORY`` rounds with motions.
@@ -1093,6 +1146,9 @@ class ReconfigurationCatom(Catom):
         leg = self.leg
         assert leg is not None and self.cell is not None
         if self._holding():
+            aside = self._make_room(leg)
+            if aside is not None:
+                self._request(aside.target, aside.pivot)
             return
         self._movers(leg)  # keeps watching who moves, for when it holds
         if leg.policy and self.navigator is None:

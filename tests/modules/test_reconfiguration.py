@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import pytest
 
@@ -12,6 +13,8 @@ from catomnav.modules.reconfiguration import (
     CLEAR,
     FROM_PORE,
     HOLD,
+    HOLD_FROM_EXIT,
+    MAKE_ROOM_AFTER,
     MAX_BACKOFF,
     TO_PORE,
     YIELD_AFTER,
@@ -29,10 +32,11 @@ from catomnav.planner import build_order
 from catomnav.planner.maxflow import mm_neighbours, plan_two_stage
 from catomnav.planner.traffic_light import deadlock_in
 from catomnav.reconfigure import LIVELOCK_ROUNDS, ReconfigureConfig, WorldSensing, run_reconfiguration
+from catomnav.sim.lattice import neighbours, world_position
 from catomnav.sim.motion_rules import EMPTY, OCCUPIED, motion_rules
 from catomnav.sim.reconfiguration_scenarios import get_reconfiguration
 from catomnav.sim.world import Module, World
-from catomnav.sim.world_authority import contacts_message
+from catomnav.sim.world_authority import contacts_message, stays_connected
 
 
 def _setup(name: str, spread: bool = True) -> ReconfigurationSetup:
@@ -149,6 +153,47 @@ def test_a_catom_on_its_way_keeps_clear_of_the_final_cells_its_unit_mates_fill_m
     way = catom.leg.path
     assert way[0] == task.entry and way[-1] == task.exit and open_with_fills(way)
     assert all(world.states.get(cell) == EMPTY for cell in fills)  # the occupancy is left as found
+
+
+def _hanging_on_the_one_ahead(setup: ReconfigurationSetup, world: World) -> tuple[int, int]:
+    """Two of move-one-step's unit Catoms put in its first hop: a held follower whose only contact is the one ahead.
+
+    What humanoid3d livelocked on (the one ahead may not leave: it would cut the follower off).
+    """
+    task = setup.task(0, 0, 1)
+    ahead, follower = setup.units[0].members[:2]
+    for node in (ahead, follower):
+        world.remove(node)
+
+    def to_exit(cell) -> float:
+        return math.dist(world_position(cell, 1.0), world_position(task.exit, 1.0))
+
+    free = sorted(c for c in task.region if not world.is_occupied(c))
+    for a, b in itertools.product(free, repeat=2):
+        if b not in neighbours(a) or not to_exit(a) < to_exit(b) < HOLD_FROM_EXIT:
+            continue
+        world.add(Module(ahead, a))
+        world.add(Module(follower, b))
+        if [c for c in neighbours(b) if world.is_occupied(c)] == [a] and world.motions(ahead) and world.motions(follower):
+            return ahead, follower
+        world.remove(ahead)
+        world.remove(follower)
+    raise AssertionError("no such pair of cells in the hop")
+
+
+def test_a_held_catom_that_alone_holds_on_the_unit_mate_ahead_makes_room_for_it():
+    setup, world = _start("move-one-step")
+    task = setup.task(0, 0, 1)
+    ahead, follower = _hanging_on_the_one_ahead(setup, world)
+    catom = _catom(setup, world, follower)
+    catom.cell = world.cell_of(follower)
+    catom._start_leg(step_code(0, 1, 1 + HOLD), task.exit)
+    assert catom.leg is not None and catom._holding() and not stays_connected(world, ahead)
+    assert all(catom._make_room(catom.leg) is None for _ in range(MAKE_ROOM_AFTER - 1))  # held a while first
+    room = catom._make_room(catom.leg)
+    assert room is not None and catom.leg.pause > 0
+    world.apply(room)
+    assert stays_connected(world, ahead) and world.motions(ahead)
 
 
 def _request(keeper: LightKeeper, unit: int, mm) -> LightRequest:
