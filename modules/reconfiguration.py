@@ -1097,13 +1097,9 @@ class ReconfigurationCatom(Catom):
                 ahead.append((mate, cell))
         if not ahead:
             return None
-        moves = [
-            m
-            for m in feasible_motions(states, rules, self.node_id, self.cell, NO_FAULTS)
-            if m.target in leg.region and (self.cell, m.target) not in leg.blocked and self._onward(m.target)
-        ]
         back = leg.trail[-2] if len(leg.trail) > 1 else None
         freed = {cell for _, cell in ahead}
+        moves = self._steps_aside(leg)
         for move in sorted(moves, key=lambda m: (m.target != back, -math.dist(world_position(m.target, 1.0), goal))):
             with states.reading(empty=[self.cell], occupied=[move.target]):
                 held_on = any(states.get(c) == OCCUPIED and c not in freed for c in neighbours(move.target))
@@ -1187,11 +1183,7 @@ class ReconfigurationCatom(Catom):
         ahead = [m for m in near if m is not None and m in unit_of and (patient or unit_of[m] < self.unit)]
         if not ahead:
             return None
-        moves = [
-            m
-            for m in feasible_motions(world.states, self.rules, self.node_id, self.cell, NO_FAULTS)
-            if m.target in leg.region and (self.cell, m.target) not in leg.blocked and self._onward(m.target)
-        ]
+        moves = self._steps_aside(leg)
         if not moves:
             return None
         back = leg.trail[-2] if len(leg.trail) > 1 else None
@@ -1201,6 +1193,15 @@ class ReconfigurationCatom(Catom):
         leg.pause = YIELD_PAUSE
         leg.path = None
         return best
+
+    def _steps_aside(self, leg: _Leg) -> list[Motion]:
+        """The motions it may step aside by: inside the leg's region, not forbidden, and not into a cell without a motion."""
+        assert self.cell is not None
+        return [
+            m
+            for m in feasible_motions(self.sensing.world.states, self.rules, self.node_id, self.cell, NO_FAULTS)
+            if m.target in leg.region and (self.cell, m.target) not in leg.blocked and self._onward(m.target)
+        ]
 
     def _query(self) -> None:
         """Ask the neighbours for a view only when the policy has a choice to make.
