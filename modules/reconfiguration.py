@@ -99,7 +99,7 @@ RL_EXTRA = 4
 MAX_BACKOFF = 32  # a hop whose plan was not found is searched again after at most this many rounds with motions
 YIELD_AFTER = 4  # rounds without a way before a Catom gives way to an earlier unit's Catom it touches
 YIELD_PAUSE = 6  # rounds it then keeps still
-MAKE_ROOM_AFTER = 12  # rounds a held Catom waits before it makes room for the unit-mate ahead of it
+MAKE_ROOM_AFTER = 12  # looks a held Catom takes (about one a round) before it makes room for the unit-mate ahead
 
 _DIRECTION_NAMES = {d: name for name, d in MM_DIRECTIONS.items()}
 
@@ -878,7 +878,7 @@ class _Leg:
     held: bool = False  # hold two motions short of the goal until the leader says go on
     pause: int = 0  # rounds to stay put after giving way
     fills: frozenset[Cell] = frozenset()  # the unit's final cells in the region, which unit-mates fill meanwhile
-    held_for: int = 0  # rounds it has held since it last made room
+    held_for: int = 0  # times it has looked while holding since it last made room (again when messages come mid-round)
 
 
 class ReconfigurationCatom(Catom):
@@ -1070,7 +1070,7 @@ class ReconfigurationCatom(Catom):
         return any(math.dist(here, world_position(c, 1.0)) < HOLD_FROM_MATES for c in self._movers(leg))
 
     def _make_room(self, leg: _Leg) -> Motion | None:
-        """Held long beside a unit-mate nearer the goal that it walls in or alone holds on: the motion that frees it.
+        """Held a while beside a unit-mate nearer the goal that it walls in or alone holds on: the motion that frees it.
 
         A held Catom waits for the one ahead of it to reach the goal, so standing where that one has
         no motion, or cannot leave without cutting this Catom off the structure, is a deadlock.
