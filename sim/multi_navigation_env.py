@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -11,7 +12,8 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .faults import Fault
+from .env_render import RENDER_MODES, EnvRenderer, Frame, RenderConfig, check_render_mode
+from .faults import Fault, FaultyCell
 from .lattice import Cell, neighbours
 from .local_view import BelievedMotion
 from .motion_graph import MotionGraph
@@ -123,11 +125,18 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
     ``scenario`` (name or :class:`Scenario`), ``agents``, ``start`` (``"fixed"`` or ``"random"``),
     ``max_steps``, ``reward`` (:class:`MultiRewardConfig`), ``layout``, ``rule``, ``view_cache``
     (one :class:`ViewCache` shared by environments of the same scenario and rule, such as the
-    parallel copies of a training run, so that they compute each view once). Reset options:
-    ``starts`` and ``goals`` (a cell per agent), ``faults`` (present from the start).
+    parallel copies of a training run, so that they compute each view once), ``render_mode``
+    (``"rgb_array"`` or ``"human"``, as the single env's) and ``render`` (a :class:`RenderConfig`).
+    Reset options: ``starts`` and ``goals`` (a cell per agent), ``faults`` (present from the start).
+
+    ## State
+    :meth:`state` (in ``state_space``, a float32 ``Box`` of ``7 * len(possible_agents)`` values in
+    [0, 1]): for each possible agent in order, its cell and its goal divided by the grid's size per
+    axis, then 1 while it is in ``agents`` (0 once it arrived or was truncated, its last cell kept).
+    The structure itself is static, so the agents' cells and goals are the whole changing state.
     """
 
-    metadata = {"render_modes": [], "name": "multi_nav_v0"}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": RenderConfig().fps, "name": "multi_nav_v0"}
 
     def __init__(
         self,
@@ -141,6 +150,7 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
         rule: str = DEFAULT_RULE,
         render_mode: str | None = None,
         view_cache: ViewCache | None = None,
+        render: RenderConfig | None = None,
     ) -> None:
         self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
         if agents < 1:
@@ -157,7 +167,8 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
         if reward is None or not isinstance(reward, MultiRewardConfig):
             reward = MultiRewardConfig(**asdict(reward or RewardConfig()))
         self.reward_config: MultiRewardConfig = reward
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode)
+        self._renderer = EnvRenderer(render_mode, render) if render_mode is not None else None
         world = self.scenario.world()
         self.graph = MotionGraph(world, self.scenario.mover, rule)
         self.goals: tuple[Cell, ...] = self.scenario.goals
@@ -166,6 +177,7 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
                 raise ValueError("goal {},{},{} is not a cell the mover can ever reach".format(*g))
         world.remove(self.scenario.mover)
         self._structure: StateArray = world.states
+        self._structure_cells = sorted(world.cells)
         self.observer = Observer(layout)
         self._views = view_cache if view_cache is not None else ViewCache(VIEW_CACHE_LIMIT)
         self._state_views = StateViews(world.states, self.rules, targets=self.graph.index)
@@ -186,6 +198,8 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
             for a in self.possible_agents
         }
         self._action_spaces = {a: spaces.Discrete(n_actions) for a in self.possible_agents}
+        self.state_space = spaces.Box(0.0, 1.0, (7 * agents,), np.float32)
+        self._state_scale = np.array(world.grid.size * 2, dtype=np.float32)
         self._fixed_starts = self._place(self.graph.nodes)
         self._np_random: np.random.Generator | None = None
         self.agents: list[str] = []
@@ -306,6 +320,8 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
         self._steps = 0
         self.step_motions = []
         observations = {a: self._observe(a) for a in self.agents}
+        if self.render_mode == "human":
+            self.render()
         return observations, {a: self._info(a, WAIT, done=False) for a in self.agents}
 
     def step(self, actions: dict[str, int | None]):
@@ -344,7 +360,43 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
             truncations[agent] = truncate and not done
             infos[agent] = self._info(agent, outcome, done)
         self.agents = [a for a in live if not (terminations[a] or truncations[a])]
+        if self.render_mode == "human":
+            self.render()
         return observations, rewards, terminations, truncations, infos
+
+    # --- the global state and pictures -----------------------------------------------------
+    def state(self) -> np.ndarray:
+        """Every agent's cell, goal and presence, scaled into [0, 1] (class docstring, ``## State``)."""
+        if not self._catoms:
+            raise RuntimeError("call reset() before state()")
+        out = np.zeros(self.state_space.shape, np.float32)
+        live = set(self.agents)
+        for k, agent in enumerate(self.possible_agents):
+            catom = self._catoms[agent]
+            out[7 * k : 7 * k + 6] = np.array((*catom.memory.cell, *catom.log.goal), np.float32) / self._state_scale
+            out[7 * k + 6] = agent in live
+        return out
+
+    def render(self) -> np.ndarray | None:
+        """The structure, every agent still present (one colour each), the goals, the paths and the faults."""
+        if self._renderer is None:
+            warnings.warn("render() without a render_mode: pass render_mode='rgb_array' or 'human'", stacklevel=2)
+            return None
+        live = [self._catoms[a] for a in self.agents]
+        faulty = [f.cell if isinstance(f, FaultyCell) else self.graph.static_cells.get(f.module) for f in self._faults]
+        frame = Frame(
+            static=self._structure_cells,
+            movers=[c.memory.cell for c in live],
+            goals=sorted({c.log.goal for c in live}),
+            paths=[c.log.path for c in live],
+            title=f"{self.scenario.name}: step {self._steps}, {len(live)} of {len(self.possible_agents)} Catoms on their way",
+            faulty=[c for c in faulty if c is not None],
+        )
+        return self._renderer.render(frame)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
 
     def _attempt(
         self, agent: str, action: int | None, pre: StateArray, claimed: set[Cell], pivots: set[Cell]

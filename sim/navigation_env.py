@@ -9,8 +9,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .env_render import RENDER_MODES, EnvRenderer, Frame, RenderConfig, check_render_mode
 from .fault_model import FaultModel, FaultSchedule
-from .faults import Fault
+from .faults import Fault, FaultyCell
 from .lattice import Cell
 from .motion_graph import MotionGraph
 from .motion_rules import DEFAULT_RULE, motion_rules
@@ -78,10 +79,12 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
 
     ## Arguments
     ``scenario`` (name or :class:`Scenario`), ``goals`` (override), ``start``, ``max_steps``,
-    ``reward`` (:class:`RewardConfig`), ``layout``, ``rule`` (a physical motion rule), ``fault_model``.
+    ``reward`` (:class:`RewardConfig`), ``layout``, ``rule`` (a physical motion rule), ``fault_model``,
+    ``render_mode`` (``"rgb_array"``: :meth:`render` returns the picture; ``"human"``: a matplotlib
+    window, drawn off screen when there is no display), ``render`` (a :class:`RenderConfig`).
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": RenderConfig().fps}
 
     def __init__(
         self,
@@ -94,7 +97,11 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         layout: str = DEFAULT_LAYOUT,
         rule: str = DEFAULT_RULE,
         fault_model: FaultModel | None = None,
+        render_mode: str | None = None,
+        render: RenderConfig | None = None,
     ) -> None:
+        self.render_mode = check_render_mode(render_mode)
+        self._renderer = EnvRenderer(render_mode, render) if render_mode is not None else None
         self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
         if start not in ("fixed", "goals"):
             raise ValueError(f"start must be 'fixed' or 'goals', got {start!r}")
@@ -126,6 +133,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._resolved = self.graph.resolve(())
         self._goal: Cell = self.goals[0]
         self._memory = NavigationMemory(self.scenario.start, self._goal)
+        self._log = TripLog(self._goal, [self.scenario.start], None)
         self._choices: Choices | None = None
 
     # --- what the Catom sees ---------------------------------------------------------------
@@ -207,6 +215,8 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._set_faults(schedule.initial)
         self._log = TripLog(self._goal, [start], self._distances.exact(start))  # type: ignore[arg-type]
         obs = self._observe()
+        if self.render_mode == "human":
+            self.render()
         return obs, self._info(stuck=False, invalid=False)
 
     def step(self, action: int):
@@ -236,11 +246,32 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         stuck = not reached and not self._choices.mask.any()
         terminated = reached or stuck
         truncated = not terminated and memory.steps >= self.max_steps
+        if self.render_mode == "human":
+            self.render()
         return obs, reward, terminated, truncated, self._info(stuck, invalid)
 
     def _info(self, stuck: bool, invalid: bool) -> dict[str, Any]:
         memory = self._memory
         return self._log.info(self._distances.exact(memory.cell), memory.steps, stuck, invalid, self._faults)
 
+    # --- pictures --------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        """The structure, the mover, its goal, its path so far and the faults (``render_mode`` decides where)."""
+        if self._renderer is None:
+            gym.logger.warn("render() without a render_mode: pass render_mode='rgb_array' or 'human' to the environment")
+            return None
+        memory = self._memory
+        faulty = [f.cell if isinstance(f, FaultyCell) else self.graph.static_cells.get(f.module) for f in self._faults]
+        frame = Frame(
+            static=sorted(self._static),
+            movers=[memory.cell],
+            goals=[self._goal],
+            paths=[self._log.path],
+            title=f"{self.scenario.name}: step {memory.steps}, {self._log.motions} motions",
+            faulty=[c for c in faulty if c is not None],
+        )
+        return self._renderer.render(frame)
 
-gym.register(id="catomnav/Navigate-v0", entry_point=f"{__name__}:NavigationEnv")
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
