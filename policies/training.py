@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -32,13 +32,16 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from ..sim.fault_model import FaultModel
 from ..sim.lattice import Cell
-from ..sim.multi_navigation_env import MultiNavigationEnv
+from ..sim.multi_navigation_env import MultiNavigationEnv, MultiRewardConfig
 from ..sim.navigation_env import NavigationEnv, RewardConfig
 from ..sim.output_files import atomic_output, write_json
+from .checkpoints import AtomicCheckpoint, Checkpoint
 from .evaluation import EvaluationReport, PolicyAgent, evaluate
 from .export import export_actor
 from .multi_evaluation import MultiAgentReport
 from .numpy_policy import NumpyPolicy
+
+TRAIN_SCHEMA = "catomnav.train/1"  # the version of DIR/training.json
 
 
 @dataclass
@@ -68,6 +71,7 @@ class TrainConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     eval_every: int = 10_000  # environment steps between greedy evaluations on every goal
     tensorboard: bool = False
+    checkpoint_every: int = 0  # environment steps between checkpoints in DIR/checkpoints (0: none)
     # fault-tolerant fine-tuning (issue "fault tolerance"): faults drawn per episode
     fault_count: int | tuple[int, int] = 0
     fault_kind: str = "connector"
@@ -78,6 +82,28 @@ class TrainConfig:
     extra_scenarios: tuple[str, ...] = ()
     extra_envs: int = 0  # how many of the n_envs environments (taken round-robin over extra_scenarios)
     extra_max_steps: int = 100
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> TrainConfig:
+        """The config that ``asdict`` and JSON made ``data`` from (a checkpoint's); ``ValueError`` if it is not one."""
+        if not isinstance(data, Mapping):
+            raise ValueError("the training config is not a JSON object")
+        unknown = set(data) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown training settings: {', '.join(sorted(unknown))}")
+        values = dict(data)
+        try:
+            if values.get("goals") is not None:
+                values["goals"] = tuple(tuple(int(v) for v in g) for g in values["goals"])
+            for key in ("net_arch", "extra_scenarios", "fault_count"):
+                if isinstance(values.get(key), list):
+                    values[key] = tuple(values[key])
+            if "reward" in values:
+                reward = dict(values["reward"])
+                values["reward"] = MultiRewardConfig(**reward) if "conflict_penalty" in reward else RewardConfig(**reward)
+            return cls(**values)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"not a training config: {error}") from None
 
     def fault_model(self, paths: Mapping[tuple[Cell, Cell], Sequence[Cell]] | None = None) -> FaultModel | None:
         """Faults of the fault-tolerance fine-tuning; ``paths`` are the nominal paths faults go on."""
@@ -183,6 +209,9 @@ class GreedyEvaluation(BaseCallback):
         self._next = every
         self.last: EvaluationReport | MultiAgentReport | None = None
 
+    def _init_callback(self) -> None:
+        self._next = (int(self.model.num_timesteps) // self.every + 1) * self.every  # a resumed run goes on counting
+
     def evaluate_now(self) -> EvaluationReport:
         policy = export_actor(self.model.policy, self.env.observer.layout)
         report = evaluate(PolicyAgent(policy), self.env, seed=self.config.seed)
@@ -256,31 +285,65 @@ def learn(
     extra_callbacks: list[BaseCallback] | None = None,
     make_vec: Callable[[list[float]], VecEnv] | None = None,
     make_evaluation: Callable[[list[dict[str, Any]], Callable[[str], None]], GreedyEvaluation] | None = None,
+    resume: Checkpoint | None = None,
 ) -> TrainResult:
     """Train a model from ``make_model(env, out_dir)`` for ``config.steps`` steps; write the run to ``out_dir``.
 
     ``faults`` (default: none) are drawn in the training environments but a share
     ``config.fault_free_share`` of them, as fault-tolerant fine-tuning does. ``make_vec(clock)`` and
     ``make_evaluation(curve, log)`` replace the training environments and the evaluation callback
-    (the multi-agent form, ``multi_agent.learn_multi_agent``).
+    (the multi-agent form, ``multi_agent.learn_multi_agent``). ``config.checkpoint_every`` steps
+    write a checkpoint into ``out_dir/checkpoints``; ``resume`` (a MaskablePPO checkpoint of this
+    config) continues from its model, curve and times up to the same ``config.steps`` in total:
+    the environments start afresh, so the rest of the run is not the one the interrupted run would have made.
     """
     th.set_num_threads(1)
     out = Path(out_dir) if out_dir is not None else None
     clock = [0.0]
     env = make_vec(clock) if make_vec is not None else make_vec_env(config, clock, faults)
-    model = make_model(env, out) if make_model is not None else build_model(env, out, config)
+    curve: list[dict[str, Any]] = []
+    before_s = 0.0  # wall time of the run before the checkpoint resumed from
+    if resume is not None:
+        model = MaskablePPO.load(resume.model, env=env, device="cpu")
+        curve.extend(resume.state.get("curve", []))
+        before_s, clock[0] = float(resume.state.get("wall_s", 0.0)), float(resume.state.get("env_s", 0.0))
+    else:
+        model = make_model(env, out) if make_model is not None else build_model(env, out, config)
     if model.tensorboard_log is None:
         model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's own leaves an empty /tmp/SB3-<time> per run
-    curve: list[dict[str, Any]] = []
     evaluation = (
         make_evaluation(curve, log) if make_evaluation is not None else GreedyEvaluation(config, config.eval_every, curve, log)
     )
-    callbacks = CallbackList(
-        [EntropySchedule(config.ent_coef_start, config.ent_coef_end, config.steps), evaluation, *(extra_callbacks or [])]
-    )
     start = time.perf_counter()
-    model.learn(config.steps, callback=callbacks, progress_bar=progress_bar, reset_num_timesteps=True)
-    wall = time.perf_counter() - start
+
+    def checkpoint_state(steps: int) -> dict[str, Any]:
+        return {
+            "config": _jsonable(asdict(config)),
+            "provenance": provenance or {},
+            "curve": curve,
+            "wall_s": before_s + time.perf_counter() - start,
+            "env_s": clock[0],
+        }
+
+    checkpoints = (
+        [AtomicCheckpoint(config.checkpoint_every, env.num_envs, out, checkpoint_state)]
+        if out is not None and config.checkpoint_every
+        else []
+    )
+    callbacks = CallbackList(
+        [
+            EntropySchedule(config.ent_coef_start, config.ent_coef_end, config.steps),
+            evaluation,
+            *checkpoints,
+            *(extra_callbacks or []),
+        ]
+    )
+    remaining = config.steps - int(model.num_timesteps)
+    if remaining > 0:
+        model.learn(remaining, callback=callbacks, progress_bar=progress_bar, reset_num_timesteps=resume is None)
+    else:
+        evaluation.init_callback(model)
+    wall = before_s + time.perf_counter() - start
     evaluation.num_timesteps = model.num_timesteps
     if evaluation.last is None or curve[-1]["steps"] != model.num_timesteps:
         evaluation.evaluate_now()
@@ -305,6 +368,7 @@ def learn(
             model.save(handle)
         size = policy.save(out / "policy.npz")
         summary = {
+            "schema": TRAIN_SCHEMA,
             "config": _jsonable(asdict(config)),
             "final": final.to_json(),
             "wall_s": wall,

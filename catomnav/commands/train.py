@@ -12,8 +12,11 @@ from ..sim.multi_navigation_env import MultiNavigationEnv, MultiRewardConfig
 from ..sim.observation import LAYOUTS
 from ..sim.scenarios import get_scenario
 
+TRAIN_STEPS = 200_000  # default --steps of `train`
+RESUME_FLAGS = ("out", "checkpoint_every", "no_progress")  # training flags that --resume accepts
 
-def add_training_arguments(p: argparse.ArgumentParser, steps: int) -> None:
+
+def add_training_arguments(p: argparse.ArgumentParser, steps: int, out_required: bool = True) -> None:
     """Arguments shared by ``train`` and ``finetune``; defaults are TrainConfig's."""
     p.add_argument("--scenario", default="paper-3mm", help="scenario to train on (default: paper-3mm)")
     p.add_argument("--steps", type=int_range(1, 10**9), default=steps, help=f"environment steps (default: {steps:,})")
@@ -21,9 +24,9 @@ def add_training_arguments(p: argparse.ArgumentParser, steps: int) -> None:
     p.add_argument(
         "--out",
         type=output_dir,
-        required=True,
+        required=out_required,
         metavar="DIR",
-        help="directory for model.zip, policy.npz, training.json, curve PNG",
+        help="directory for model.zip, policy.npz, training.json, curve PNG" + ("" if out_required else " (or --resume DIR)"),
     )
     p.add_argument("--n-envs", type=int_range(1, 256), default=8, help="environments stepped together (default: 8)")
     p.add_argument("--gamma", type=float_range(0.0, 1.0, above=True), default=0.9, help="discount (default: 0.9)")
@@ -57,6 +60,13 @@ def add_training_arguments(p: argparse.ArgumentParser, steps: int) -> None:
         "--eval-every", type=int_range(1, 10**9), default=10_000, help="steps between greedy evaluations (default: 10,000)"
     )
     p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard logs to DIR/tensorboard")
+    p.add_argument(
+        "--checkpoint-every",
+        type=int_range(0, 10**9),
+        default=0,
+        metavar="STEPS",
+        help="write a checkpoint to DIR/checkpoints every STEPS environment steps (default: 0, none)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -68,7 +78,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         " shaped reward, evaluate it greedily on every goal as it learns, and write DIR/model.zip (SB3),"
         " DIR/policy.npz (the numpy firmware form), DIR/training.json and DIR/learning_curve.png.",
     )
-    add_training_arguments(p, 200_000)
+    add_training_arguments(p, TRAIN_STEPS, out_required=False)
+    p.add_argument(
+        "--resume",
+        type=output_dir,
+        metavar="RUN_DIR",
+        help="continue RUN_DIR's interrupted run from its newest checkpoint, with its own settings, to its --steps",
+    )
     p.add_argument(
         "--multi-agent",
         action="store_true",
@@ -109,6 +125,7 @@ def config_from(args: argparse.Namespace):
         max_steps=args.max_steps,
         eval_every=args.eval_every,
         tensorboard=args.tensorboard,
+        checkpoint_every=args.checkpoint_every,
         extra_scenarios=tuple(args.extra_scenario),
         extra_envs=args.extra_envs,
         extra_max_steps=args.extra_max_steps,
@@ -142,6 +159,10 @@ def report(result, out: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.resume is not None:
+        return run_resume(args)
+    if args.out is None:
+        raise UsageError("the following arguments are required: --out (or --resume RUN_DIR)")
     if args.multi_agent:
         return run_multi_agent(args)
     if args.agents is not None or args.conflict_penalty is not None:
@@ -150,6 +171,38 @@ def run(args: argparse.Namespace) -> int:
     config = config_from(args)
     out = Path(args.out)
     result = training.learn(config, out, progress_bar=not args.no_progress, log=lambda line: stdout.print(line))
+    report(result, out)
+    return 0
+
+
+def run_resume(args: argparse.Namespace) -> int:
+    """``train --resume RUN_DIR``: the newest checkpoint's model, settings and curve, trained on to its step count."""
+    if args.out is not None and Path(args.out).resolve() != Path(args.resume).resolve():
+        raise UsageError("--resume RUN_DIR writes into RUN_DIR: drop --out or give the same directory")
+    if args.multi_agent:
+        raise UsageError("--resume continues a single-agent run; --multi-agent runs cannot be resumed")
+    probe = argparse.ArgumentParser(add_help=False)
+    add_training_arguments(probe, TRAIN_STEPS, out_required=False)
+    given = [k for k, v in vars(probe.parse_args([])).items() if k not in RESUME_FLAGS and getattr(args, k) != v]
+    if given:
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise UsageError(f"--resume continues with the run's own settings: drop {flags}")
+    training = training_modules()
+    from ..policies.checkpoints import CheckpointError, latest_checkpoint
+
+    with as_usage_error(CheckpointError):
+        checkpoint = latest_checkpoint(args.resume)
+    if checkpoint.state.get("provenance", {}).get("finetuned_from"):
+        raise UsageError(f"{checkpoint.model}: a finetune checkpoint; --resume continues `catomnav train` runs only")
+    with as_usage_error(ValueError):
+        config = training.TrainConfig.from_json(checkpoint.state.get("config"))
+    if args.checkpoint_every:
+        config = replace(config, checkpoint_every=args.checkpoint_every)
+    out = Path(args.resume)
+    stdout.print(f"resuming {out} from {checkpoint.model.name}: {checkpoint.steps:,} of {config.steps:,} steps done")
+    result = training.learn(
+        config, out, progress_bar=not args.no_progress, log=lambda line: stdout.print(line), resume=checkpoint
+    )
     report(result, out)
     return 0
 
