@@ -9,10 +9,9 @@ Either way ``gym.make("catomnav/Navigate-v0")`` works after ``import catomnav.si
 from __future__ import annotations
 
 import importlib.abc
-import importlib.util
 import sys
 from collections.abc import Sequence
-from importlib.machinery import ModuleSpec
+from importlib.machinery import ModuleSpec, PathFinder
 from types import ModuleType
 
 #: Gymnasium id -> entry point (module:class), loaded by ``gym.make`` only.
@@ -29,19 +28,20 @@ def register_environments() -> None:
 
 
 class _AfterGymnasiumImport(importlib.abc.MetaPathFinder):
-    """Finds gymnasium as the other finders do, and registers the ids once its module has run."""
+    """Finds gymnasium on ``sys.path`` as Python would, and registers the ids once its module has run."""
 
     def find_spec(self, fullname: str, path: Sequence[str] | None, target: ModuleType | None = None) -> ModuleSpec | None:
         if fullname != "gymnasium":
             return None
-        sys.meta_path.remove(self)
-        spec = importlib.util.find_spec(fullname)
+        spec = PathFinder.find_spec(fullname, path)
         if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
             return spec
         run_module = spec.loader.exec_module
 
         def exec_module(module: ModuleType) -> None:
             run_module(module)
+            if self in sys.meta_path:
+                sys.meta_path.remove(self)
             register_environments()
 
         spec.loader.exec_module = exec_module  # type: ignore[method-assign]

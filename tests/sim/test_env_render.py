@@ -115,3 +115,13 @@ def test_multi_env_state_is_in_its_space_follows_the_agents_and_survives_the_aec
 def test_state_before_reset_is_an_error():
     with pytest.raises(RuntimeError, match="reset"):
         MultiNavigationEnv("paper-3mm", 2).state()
+
+
+def test_looking_gymnasium_up_without_importing_it_keeps_the_registration_for_the_real_import():
+    code = (
+        "import importlib.util, catomnav.sim\n"
+        "assert importlib.util.find_spec('gymnasium') is not None\n"
+        "import gymnasium as gym\n"
+        "assert 'catomnav/Navigate-v0' in gym.registry\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
