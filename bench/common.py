@@ -48,6 +48,6 @@ def report(name: str, rows: list[tuple[str, str, str]], data: dict[str, Any]) ->
         print(f"{metric:<{width}}  {value:>14}  {goal}")
     RESULTS.mkdir(exist_ok=True)
     out = RESULTS / f"{name}.json"
-    write_json(out, {"benchmark": name, "machine": machine(), **data})
+    write_json(out, {"schema": "catomnav.bench/1", "benchmark": name, "machine": machine(), **data})
     print(f"-> {out.relative_to(Path.cwd()) if out.is_relative_to(Path.cwd()) else out}")
     return out

@@ -1,6 +1,7 @@
 """Run the benchmarks (all, or those named): `.venv/bin/python bench/run.py [sim_core ...]`.
 
-Each prints a table and writes bench/results/<name>.json. Numbers are single runs on a shared
+Each prints a table and writes bench/results/<name>.json; when stderr is not a terminal, a progress
+line every 10 s tells which benchmark runs. Numbers are single runs on a shared
 machine: compare ratios measured in one run, not absolute times across runs.
 """
 
@@ -29,8 +30,15 @@ def main(names: list[str]) -> int:
     if unknown:
         print(f"unknown benchmark(s) {', '.join(unknown)}; known: {', '.join(BENCHMARKS)}", file=sys.stderr)
         return 2
-    for name in names or BENCHMARKS:
-        importlib.import_module(name).main()
+    from catomnav.console import progress
+
+    chosen = names or BENCHMARKS
+    with progress(quiet=sys.stderr.isatty()) as lines:  # the tables show the progress on a terminal
+        task = lines.add_task("benchmarks", total=len(chosen))
+        for k, name in enumerate(chosen):
+            lines.update(task, completed=k, description=f"benchmarks (now {name})")
+            importlib.import_module(name).main()
+        lines.update(task, completed=len(chosen), description="benchmarks")
     return 0
 
 

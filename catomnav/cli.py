@@ -9,7 +9,16 @@ from collections.abc import Sequence
 
 from . import __version__
 from .commands import COMMANDS
-from .console import EXIT_RUNTIME, EXIT_USAGE, ArgumentParser, UsageError, error_line
+from .console import (
+    EXIT_RUNTIME,
+    EXIT_USAGE,
+    ArgumentParser,
+    ProgressConfig,
+    UsageError,
+    configure_progress,
+    error_line,
+    seconds,
+)
 from .policies.numpy_policy import PolicyFileError
 from .sim.config_xml import ConfigError
 from .sim.input_files import InputFileError
@@ -49,6 +58,13 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"catomnav {__version__}")
+    parser.add_argument(
+        "--progress-every",
+        type=seconds,
+        default=ProgressConfig().interval_s,
+        metavar="S",
+        help="seconds between progress lines when stderr is not a terminal (default: %(default)g)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in COMMANDS:
         module.register(sub)
@@ -61,6 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as stop:  # --help, --version, or argparse's one-line usage error
         return stop.code if isinstance(stop.code, int) else EXIT_USAGE
+    configure_progress(ProgressConfig(args.progress_every))
     try:
         return int(args.run(args) or 0)
     except INPUT_ERRORS as error:

@@ -239,6 +239,18 @@ class GreedyEvaluation(BaseCallback):
         return True
 
 
+class StepsProgress(BaseCallback):
+    """Tells ``report`` the environment steps done after every step (the source of a progress line)."""
+
+    def __init__(self, report: Callable[[int], None]) -> None:
+        super().__init__()
+        self.report = report
+
+    def _on_step(self) -> bool:
+        self.report(int(self.num_timesteps))
+        return True
+
+
 @dataclass
 class TrainResult:
     model: MaskablePPO

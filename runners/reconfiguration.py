@@ -184,7 +184,8 @@ class ReconfigureResult:
             "collisions": self.collisions,
             "deadlock": self.deadlock,
             "iterations": self.iterations,
-            "time_steps": self.time_steps,
+            "rounds": self.time_steps,
+            "time_steps": self.time_steps,  # the same as rounds, kept for existing readers
             "motions": self.motions,
             "messages": result_messages(m),
             "units_moved": self.units_moved,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..console import UsageError, cell_argument, cell_key, print_json, stdout, table
+from ..console import UsageError, cell_argument, cell_key, print_json, schema_id, stdout, table
 from ..planner.astar import plan
 from ..sim.config_xml import read_config
 from ..sim.lattice import Cell
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         "mean_length": sum(lengths) / len(lengths) if lengths else None,
     }
     if args.json:
-        print_json(report)
+        print_json(report, schema=schema_id("astar"))
         return 0
     rows = [(cell_key(r["goal"]), r["length"], " > ".join(cell_key(c) for c in r["path"]) or "unreachable") for r in results]
     stdout.print(table(f"A* from {cell_key(report['start'])} (rule {args.rule})", ["goal", "motions", "path"], rows))

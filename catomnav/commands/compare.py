@@ -8,6 +8,7 @@ from typing import Any
 from ..console import (
     EXIT_OK,
     EXIT_RUNTIME,
+    add_csv_argument,
     add_fault_placement_arguments,
     add_loss_arguments,
     as_usage_error,
@@ -18,10 +19,12 @@ from ..console import (
     max_steps,
     output_file,
     print_json,
+    schema_id,
     seconds,
     seed,
     stdout,
     table,
+    write_csv,
 )
 from ..console import progress as progress_bar
 from ..messaging import TRANSPORTS
@@ -113,6 +116,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=seconds, default=120.0, metavar="S", help="seconds allowed per run (default: 120)")
     add_loss_arguments(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_csv_argument(p, "the rows (one per scenario, fault count and method)")
     p.add_argument(
         "--plot",
         type=output_file,
@@ -168,8 +172,10 @@ def run(args: argparse.Namespace) -> int:
         from ..runners.plots import plot_compare
 
         plot_compare(data["rows"], args.plot, title=f"{config.kind} faults, {config.protocol}")
+    if args.csv:
+        write_csv(args.csv, data["rows"])
     if args.json:
-        print_json(data)
+        print_json(data, schema=schema_id("compare"))
     else:
         print_table(data["rows"])
         if args.plot:

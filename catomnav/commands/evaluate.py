@@ -7,6 +7,7 @@ from typing import Any
 
 from ..console import (
     UsageError,
+    add_csv_argument,
     add_fault_placement_arguments,
     as_usage_error,
     cell_key,
@@ -15,9 +16,11 @@ from ..console import (
     int_range,
     max_steps,
     print_json,
+    schema_id,
     seed,
     stdout,
     table,
+    write_csv,
 )
 from ..console import progress as progress_bar
 from ..planner.mm_route import HopGraph, NoRouteError
@@ -53,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--baselines", action="store_true", help="also evaluate blind A* and oracle A* on the same episodes")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    add_csv_argument(p, "one row per agent and goal (with --multi-agent: one row per agent)")
     p.add_argument(
         "--multi-agent",
         action="store_true",
@@ -104,11 +108,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--agents needs --multi-agent")
     reports = evaluate_agents(args)
     main = reports[0]
+    if args.csv:
+        write_csv(args.csv, [{"agent": r.agent, **goal} for r in reports for goal in r.to_json()["per_goal"]])
     if args.json:
         out = main.to_json()
         if len(reports) > 1:
             out["baselines"] = {r.agent: r.to_json() for r in reports[1:]}
-        print_json(out)
+        print_json(out, schema=schema_id("evaluate"))
         return 0
     rows = [
         (cell_key(g.goal), g.episodes, _pct(g.success_rate), _num(g.mean_length), g.astar_length, g.unreachable)
@@ -165,8 +171,10 @@ def run_multi_agent(args: argparse.Namespace) -> int:
             task = progress.add_task(f"evaluating {agent.name}", total=n)
             reports.append(evaluate_multi(agent, env, n, args.seed, lambda k, task=task: progress.update(task, completed=k)))
     shared, baseline = reports
+    if args.csv:
+        write_csv(args.csv, [{"agent": r.agent, **r.to_json()} for r in reports])
     if args.json:
-        print_json({**shared.to_json(), "baseline": baseline.to_json()})
+        print_json({**shared.to_json(), "baseline": baseline.to_json()}, schema=schema_id("evaluate-multi-agent"))
         return 0
     rows = [
         (

@@ -6,7 +6,18 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from ..console import episodes, fault_count, output_dir, seed, stdout, table, write_json
+from ..console import (
+    add_csv_argument,
+    episodes,
+    fault_count,
+    output_dir,
+    schema_id,
+    seed,
+    stdout,
+    table,
+    write_csv,
+    write_json,
+)
 from ..console import progress as progress_bar
 from ..policies.evaluation import BlindAStarAgent, OracleAStarAgent, PolicyAgent, evaluate
 from ..policies.numpy_policy import load_policy
@@ -43,6 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=episodes, default=1000, help="episodes per point (default: 1,000)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the fault draws (default: 0)")
     p.add_argument("--out", type=output_dir, required=True, metavar="DIR", help="directory for fault_curves.json and .png")
+    add_csv_argument(p, "the rows (one per fault kind, fault count and agent)")
     p.set_defaults(run=run)
 
 
@@ -73,8 +85,16 @@ def run(args: argparse.Namespace) -> int:
                     )
                     progress.advance(task)
     out = Path(args.out)
-    data = {"scenario": args.scenario, "protocol": args.protocol, "seed": args.seed, "rows": rows}
+    data = {
+        "schema": schema_id("fault-curves"),
+        "scenario": args.scenario,
+        "protocol": args.protocol,
+        "seed": args.seed,
+        "rows": rows,
+    }
     write_json(out / "fault_curves.json", data)
+    if args.csv:
+        write_csv(args.csv, rows)
     from ..runners.plots import plot_fault_curves
 
     plot_fault_curves(rows, out / "fault_curves.png", title=f"{args.scenario}, faults {args.protocol}")

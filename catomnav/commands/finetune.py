@@ -7,7 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..console import add_fault_placement_arguments, fault_count, float_range, probability, stdout
-from .train import add_training_arguments, config_from, report, training_modules
+from .train import add_training_arguments, config_from, report, step_progress, training_modules
 
 
 def _fault_count(text: str) -> int | tuple[int, int]:
@@ -52,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         fault_free_share=args.fault_free_share,
     )
     out = Path(args.out)
-    result = finetune(config, args.source, args.kl_coef, out, progress_bar=not args.no_progress, log=stdout.print)
+    with step_progress(args, config.steps) as shown:
+        result = finetune(config, args.source, args.kl_coef, out, log=stdout.print, **shown)
     report(result, out)
     return 0

@@ -22,6 +22,7 @@ from ..console import (
     int_range,
     max_steps,
     print_json,
+    schema_id,
     seconds,
     seed,
     table,
@@ -126,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
         error_line("launch", str(error))
         return EXIT_RUNTIME
     if args.json:
-        print_json(result.to_json())
+        print_json(result.to_json(), schema=schema_id("launch"))
     else:
         print_table(result)
     return EXIT_OK if result.success else EXIT_FAILED

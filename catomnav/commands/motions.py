@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..console import cell_key, print_json, stdout, table
+from ..console import cell_key, print_json, schema_id, stdout, table
 from ..sim.config_xml import read_config
 from ..sim.motion_rules import DEFAULT_RULE, RULE_NAMES, VARIANTS
 
@@ -21,7 +21,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("configs", nargs="+", metavar="CONFIG.xml", help="VisibleSim configuration files")
     p.add_argument("--rule", default=DEFAULT_RULE, choices=RULE_NAMES, help=f"motion rule (default: {DEFAULT_RULE})")
-    p.add_argument("--json", action="store_true", help='print {"<config>": {"x,y,z": ["x,y,z", ...]}} instead of tables')
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help='print {"schema": ..., "rule": RULE, "configs": {"<config>": {"x,y,z": ["x,y,z", ...]}}} instead of tables',
+    )
     p.set_defaults(run=run)
 
 
@@ -33,7 +37,7 @@ def targets_by_module(path: str, rule: str) -> dict[str, list[str]]:
 def run(args: argparse.Namespace) -> int:
     result = {path: targets_by_module(path, args.rule) for path in args.configs}
     if args.json:
-        print_json(result)
+        print_json({"rule": args.rule, "configs": result}, schema=schema_id("motions"))
         return 0
     for path, motions in result.items():
         rows = [(cell, len(targets), " ".join(targets) or "-") for cell, targets in motions.items()]

@@ -11,6 +11,7 @@ from ..console import (
     EXIT_OK,
     EXIT_RUNTIME,
     UsageError,
+    add_csv_argument,
     add_loss_arguments,
     as_usage_error,
     error_line,
@@ -18,8 +19,10 @@ from ..console import (
     int_range,
     output_file,
     print_json,
+    schema_id,
     seed,
     table,
+    write_csv,
 )
 from ..console import progress as progress_bar
 from ..console import stdout as out_console
@@ -75,6 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--verify", action="store_true", help="check collisions and connectivity after every round (slower)")
     add_loss_arguments(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_csv_argument(p, "the run as one row (nested counts as messages.total, messages.by_kind.X, ...)")
     p.add_argument(
         "--render", type=output_file, metavar="out.png", help="also draw the initial and the final shape side by side"
     )
@@ -125,8 +129,10 @@ def run(args: argparse.Namespace) -> int:
     if args.render:
         assert run_.initial_world is not None and run_.world is not None
         render_before_after(args.render, run_.initial_world, run_.world, title=f"{result.scenario} ({result.method})")
+    if args.csv:
+        write_csv(args.csv, [result.to_json()])
     if args.json:
-        print_json(result.to_json())
+        print_json(result.to_json(), schema=schema_id("reconfigure"))
     else:
         print_table(result)
     if result.stall is not None:

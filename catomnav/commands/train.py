@@ -4,10 +4,24 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from ..console import UsageError, as_usage_error, float_range, int_range, max_steps, output_dir, seed, stdout, table
+from ..console import (
+    UsageError,
+    as_usage_error,
+    float_range,
+    int_range,
+    max_steps,
+    output_dir,
+    progress,
+    seed,
+    stderr,
+    stdout,
+    table,
+)
 from ..sim.multi_navigation_env import MultiNavigationEnv, MultiRewardConfig
 from ..sim.observation import LAYOUTS
 from ..sim.scenarios import get_scenario
@@ -141,6 +155,19 @@ def training_modules():
     return training
 
 
+@contextmanager
+def step_progress(args: argparse.Namespace, total: int, done: int = 0) -> Iterator[dict]:
+    """``learn``'s progress arguments: SB3's bar on a terminal, progress lines elsewhere, nothing with --no-progress."""
+    if args.no_progress or stderr.is_terminal:
+        yield {"progress_bar": not args.no_progress}
+        return
+    from ..policies.training import StepsProgress
+
+    with progress() as lines:
+        task = lines.add_task("environment steps", total=total, completed=done)
+        yield {"progress_bar": False, "extra_callbacks": [StepsProgress(lambda n: lines.update(task, completed=n))]}
+
+
 def report(result, out: Path) -> None:
     from ..runners.plots import plot_learning_curve
 
@@ -170,7 +197,8 @@ def run(args: argparse.Namespace) -> int:
     training = training_modules()
     config = config_from(args)
     out = Path(args.out)
-    result = training.learn(config, out, progress_bar=not args.no_progress, log=lambda line: stdout.print(line))
+    with step_progress(args, config.steps) as shown:
+        result = training.learn(config, out, log=lambda line: stdout.print(line), **shown)
     report(result, out)
     return 0
 
@@ -200,9 +228,8 @@ def run_resume(args: argparse.Namespace) -> int:
         config = replace(config, checkpoint_every=args.checkpoint_every)
     out = Path(args.resume)
     stdout.print(f"resuming {out} from {checkpoint.model.name}: {checkpoint.steps:,} of {config.steps:,} steps done")
-    result = training.learn(
-        config, out, progress_bar=not args.no_progress, log=lambda line: stdout.print(line), resume=checkpoint
-    )
+    with step_progress(args, config.steps, checkpoint.steps) as shown:
+        result = training.learn(config, out, log=lambda line: stdout.print(line), resume=checkpoint, **shown)
     report(result, out)
     return 0
 

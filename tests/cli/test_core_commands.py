@@ -25,7 +25,9 @@ def paper_xml(tmp_path, capsys) -> Path:
 def test_motions_json_lists_sorted_distinct_targets_of_every_module_per_file(capsys, paper_xml):
     code, out, _ = run(capsys, "motions", str(paper_xml), str(paper_xml), "--json")
     data = json.loads(out)
-    assert code == 0 and list(data) == [str(paper_xml)]
+    assert code == 0 and data["schema"] == "catomnav.motions/1" and data["rule"] == "listing"
+    data = data["configs"]
+    assert list(data) == [str(paper_xml)]
     world = read_config(paper_xml).world
     motions = data[str(paper_xml)]
     assert len(motions) == len(world) == 30
@@ -37,8 +39,8 @@ def test_motions_json_lists_sorted_distinct_targets_of_every_module_per_file(cap
 def test_motions_rule_option_selects_the_canmoveto_variant(capsys, tmp_path):
     block = tmp_path / "block.xml"
     run(capsys, "scenario", "export", "scaffold-2x2x2", str(block))
-    listing = json.loads(run(capsys, "motions", str(block), "--json")[1])[str(block)]
-    canmoveto = json.loads(run(capsys, "motions", str(block), "--json", "--rule", "canmoveto")[1])[str(block)]
+    listing = json.loads(run(capsys, "motions", str(block), "--json")[1])["configs"][str(block)]
+    canmoveto = json.loads(run(capsys, "motions", str(block), "--json", "--rule", "canmoveto")[1])["configs"][str(block)]
     assert all(set(listing[c]) <= set(canmoveto[c]) for c in listing)
     assert sum(listing[c] != canmoveto[c] for c in listing) == 5  # octa motions into locked cells
 
