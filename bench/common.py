@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from catomnav.console import write_csv
 from catomnav.sim.output_files import write_json
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -40,7 +41,7 @@ def machine() -> dict[str, Any]:
 
 
 def report(name: str, rows: list[tuple[str, str, str]], data: dict[str, Any]) -> Path:
-    """Print ``rows`` (metric, value, goal) as a table and write ``data`` to bench/results/NAME.json."""
+    """Print ``rows`` (metric, value, goal) as a table; write ``data`` to bench/results/NAME.json, the rows to NAME.csv."""
     width = max(len(r[0]) for r in rows)
     print(f"\n{name}")
     print(f"{'metric':<{width}}  {'measured':>14}  goal")
@@ -49,5 +50,6 @@ def report(name: str, rows: list[tuple[str, str, str]], data: dict[str, Any]) ->
     RESULTS.mkdir(exist_ok=True)
     out = RESULTS / f"{name}.json"
     write_json(out, {"schema": "catomnav.bench/1", "benchmark": name, "machine": machine(), **data})
+    write_csv(out.with_suffix(".csv"), [{"metric": m, "measured": v, "goal": g} for m, v, g in rows])
     print(f"-> {out.relative_to(Path.cwd()) if out.is_relative_to(Path.cwd()) else out}")
     return out

@@ -1,6 +1,6 @@
 """Run the benchmarks (all, or those named): `.venv/bin/python bench/run.py [sim_core ...]`.
 
-Each prints a table and writes bench/results/<name>.json; when stderr is not a terminal, a progress
+Each prints a table and writes bench/results/<name>.json and .csv; when stderr is not a terminal, a progress
 line every 10 s tells which benchmark runs. Numbers are single runs on a shared
 machine: compare ratios measured in one run, not absolute times across runs.
 """

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
@@ -211,6 +212,7 @@ def learn_multi_agent(
     out_dir: str | Path | None,
     progress_bar: bool = True,
     log: Callable[[str], None] = print,
+    extra_callbacks: list[BaseCallback] | None = None,
 ) -> TrainResult:
     """Train one policy shared by ``agents`` Catoms; ``config.steps`` counts agent-steps (transitions)."""
     if agents < 1:
@@ -222,6 +224,7 @@ def learn_multi_agent(
         out_dir,
         progress_bar=progress_bar,
         log=log,
+        extra_callbacks=extra_callbacks,
         make_vec=partial(make_vec_env, config, agents),
         make_evaluation=partial(MultiAgentEvaluation, config, agents, config.eval_every),
     )

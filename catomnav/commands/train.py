@@ -224,6 +224,8 @@ def run_resume(args: argparse.Namespace) -> int:
         raise UsageError(f"{checkpoint.model}: a finetune checkpoint; --resume continues `catomnav train` runs only")
     with as_usage_error(ValueError):
         config = training.TrainConfig.from_json(checkpoint.state.get("config"))
+    if isinstance(config.reward, MultiRewardConfig):
+        raise UsageError(f"{checkpoint.model}: a --multi-agent checkpoint; --multi-agent runs cannot be resumed")
     if args.checkpoint_every:
         config = replace(config, checkpoint_every=args.checkpoint_every)
     out = Path(args.resume)
@@ -245,7 +247,8 @@ def run_multi_agent(args: argparse.Namespace) -> int:
         config = replace(config, reward=MultiRewardConfig(**asdict(config.reward), conflict_penalty=args.conflict_penalty))
     check_room(args.scenario, agents)
     out = Path(args.out)
-    result = learn_multi_agent(config, agents, out, progress_bar=not args.no_progress, log=lambda line: stdout.print(line))
+    with step_progress(args, config.steps) as shown:
+        result = learn_multi_agent(config, agents, out, log=lambda line: stdout.print(line), **shown)
     final = result.final
     rows = [
         ("agents", final.agents),
