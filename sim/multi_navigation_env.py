@@ -169,6 +169,8 @@ class MultiNavigationEnv(ParallelEnv[str, dict[str, np.ndarray], int | None]):
         self.reward_config: MultiRewardConfig = reward
         self.render_mode = check_render_mode(render_mode)
         self._renderer = EnvRenderer(render_mode, render) if render_mode is not None else None
+        if render is not None:
+            self.metadata = {**type(self).metadata, "render_fps": render.fps}
         world = self.scenario.world()
         self.graph = MotionGraph(world, self.scenario.mover, rule)
         self.goals: tuple[Cell, ...] = self.scenario.goals

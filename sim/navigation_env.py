@@ -102,6 +102,8 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
     ) -> None:
         self.render_mode = check_render_mode(render_mode)
         self._renderer = EnvRenderer(render_mode, render) if render_mode is not None else None
+        if render is not None:
+            self.metadata = {**type(self).metadata, "render_fps": render.fps}
         self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
         if start not in ("fixed", "goals"):
             raise ValueError(f"start must be 'fixed' or 'goals', got {start!r}")

@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from pettingzoo.test import parallel_api_test, render_test
+from pettingzoo.test import api_test, parallel_api_test, render_test, seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from catomnav.sim import multi_nav_v0
@@ -65,6 +65,12 @@ def test_a_picture_changes_when_the_mover_moves():
     assert not np.array_equal(before, env.render())
 
 
+def test_render_fps_follows_the_render_config():
+    assert NavigationEnv.metadata["render_fps"] == RenderConfig().fps
+    assert NavigationEnv("paper-3mm", render=RenderConfig(fps=12)).metadata["render_fps"] == 12
+    assert MultiNavigationEnv("paper-3mm", 2, render=RenderConfig(fps=9)).metadata["render_fps"] == 9
+
+
 def test_unknown_render_mode_is_refused():
     with pytest.raises(ValueError, match="render_mode"):
         NavigationEnv("paper-3mm", render_mode="ansi")
@@ -78,6 +84,11 @@ def test_multi_env_passes_pettingzoos_render_test(monkeypatch):
     render_test(
         lambda render_mode=None: multi_nav_v0.env(scenario="paper-3mm", agents=3, render_mode=render_mode, render=SMALL)
     )
+
+
+def test_aec_form_passes_pettingzoos_api_and_seed_tests_with_rendering_on():
+    api_test(multi_nav_v0.env(scenario="scaffold-2x2x2", agents=4, render_mode="rgb_array", render=SMALL), num_cycles=200)
+    seed_test(lambda: multi_nav_v0.env(scenario="paper-3mm", agents=3, render_mode="rgb_array", render=SMALL))
 
 
 def test_multi_env_passes_the_parallel_api_test_with_rendering_on():
