@@ -11,8 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from catomnav.console import write_csv
-from catomnav.sim.output_files import write_json
+from catomnav.sim.output_files import write_csv, write_json
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

@@ -30,10 +30,14 @@ def main(names: list[str]) -> int:
     if unknown:
         print(f"unknown benchmark(s) {', '.join(unknown)}; known: {', '.join(BENCHMARKS)}", file=sys.stderr)
         return 2
-    from catomnav.console import progress
+    from rich.progress import Progress
+
+    from catomnav.runners.progress import ProgressConfig, ProgressLines
 
     chosen = names or BENCHMARKS
-    with progress(quiet=sys.stderr.isatty()) as lines:  # the tables show the progress on a terminal
+    # On a terminal the tables show how it goes; in a log, a line every ProgressConfig.interval_s.
+    lines = Progress(disable=True) if sys.stderr.isatty() else ProgressLines(interval_s=ProgressConfig().interval_s)
+    with lines:
         task = lines.add_task("benchmarks", total=len(chosen))
         for k, name in enumerate(chosen):
             lines.update(task, completed=k, description=f"benchmarks (now {name})")

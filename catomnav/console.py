@@ -3,22 +3,21 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import sys
-import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
 from rich.console import Console
-from rich.progress import Progress, ProgressColumn, Task
+from rich.progress import Progress, ProgressColumn
 from rich.table import Table
 
+from .runners.progress import ProgressConfig, ProgressLines
 from .sim.output_files import atomic_output as atomic_output
+from .sim.output_files import write_csv as write_csv
 from .sim.output_files import write_json as write_json
 
 EXIT_OK = 0
@@ -31,85 +30,11 @@ stdout = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
 stderr = Console(stderr=True, highlight=False)
 
 
-@dataclass(frozen=True)
-class ProgressConfig:
-    """How long commands report progress when stderr is not a terminal (a log file, a pipe)."""
-
-    interval_s: float = 10.0  # seconds between two progress lines
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.interval_s <= 86_400.0:
-            raise ValueError(f"the progress interval must be in (0, 86400] seconds, got {self.interval_s}")
-
-
 _progress_config = [ProgressConfig()]  # the process's setting: `catomnav --progress-every S` replaces it
 
 
 def configure_progress(config: ProgressConfig) -> None:
     _progress_config[0] = config
-
-
-def _duration(seconds: float) -> str:
-    whole = int(seconds)
-    return f"{whole // 3600}:{whole // 60 % 60:02d}:{whole % 60:02d}"
-
-
-def progress_line(task: Task) -> str:
-    """One task's state for a log: done/total (share), its fields, elapsed time and an estimate of the rest."""
-    parts = [task.description]
-    if task.total:
-        parts[0] += f" {task.completed:,.0f}/{task.total:,.0f} ({task.completed / task.total:.0%})"
-    elif task.completed:
-        parts[0] += f" {task.completed:,.0f}"
-    parts += [f"{key} {value:,}" if isinstance(value, int) else f"{key} {value}" for key, value in task.fields.items()]
-    elapsed = task.elapsed or 0.0
-    parts.append(f"elapsed {_duration(elapsed)}")
-    if task.total and 0 < task.completed < task.total:
-        recent = task.time_remaining  # at the speed of the last 30 s, when known (right after a resume too)
-        left = recent if recent is not None else elapsed * (task.total - task.completed) / task.completed
-        parts.append(f"about {_duration(left)} left")
-    return ", ".join(parts)
-
-
-class ProgressLines(Progress):
-    """rich's Progress without a live display: every ``interval_s``, one plain line per task on stderr.
-
-    For output that is not a terminal, where a bar would show nothing until the end; a last line
-    when the work ends, if any line was printed before.
-    """
-
-    def __init__(self, *columns: str | ProgressColumn, interval_s: float) -> None:
-        super().__init__(*columns, console=stderr, disable=True)
-        self.interval_s = interval_s
-        self.lines = 0
-        self._stop = threading.Event()
-        self._ticker: threading.Thread | None = None
-
-    def start(self) -> None:
-        super().start()
-        self._stop.clear()
-        self._ticker = threading.Thread(target=self._tick, name="catomnav-progress", daemon=True)
-        self._ticker.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._ticker is not None:
-            self._ticker.join()
-            self._ticker = None
-            if self.lines:
-                self.print_lines()
-        super().stop()
-
-    def _tick(self) -> None:
-        while not self._stop.wait(self.interval_s):
-            self.print_lines()
-
-    def print_lines(self) -> None:
-        with self._lock:
-            lines = [progress_line(task) for task in self.tasks if task.visible]
-        for line in lines:
-            print(f"catomnav: progress: {line}", file=sys.stderr, flush=True)
-        self.lines += len(lines)
 
 
 def progress(*columns: str | ProgressColumn, quiet: bool = False) -> Progress:
@@ -119,7 +44,7 @@ def progress(*columns: str | ProgressColumn, quiet: bool = False) -> Progress:
     """
     if stderr.is_terminal or quiet:
         return Progress(*columns, console=stderr, transient=True, disable=quiet)
-    return ProgressLines(*columns, interval_s=_progress_config[0].interval_s)
+    return ProgressLines(*columns, interval_s=_progress_config[0].interval_s, console=stderr)
 
 
 class UsageError(Exception):
@@ -319,34 +244,6 @@ def print_json(data: Mapping[str, Any], *, schema: str) -> None:
     """One JSON line on stdout, its ``schema`` key first (the version of the keys that follow)."""
     sys.stdout.write(json.dumps({"schema": schema, **data}, indent=None, separators=(", ", ": ")) + "\n")
     sys.stdout.flush()
-
-
-def _flat(row: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested objects become ``outer.inner`` columns; lists and booleans their JSON text; null an empty cell."""
-    out: dict[str, Any] = {}
-    for key, value in row.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            out.update(_flat(value, f"{name}."))
-        elif isinstance(value, list | tuple | bool):
-            out[name] = json.dumps(value, separators=(",", ":"))  # true/false as in the JSON
-        else:
-            out[name] = "" if value is None else value
-    return out
-
-
-def write_csv(path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]]) -> None:
-    """``rows`` as a CSV file (written atomically): the union of their keys as columns, in first-seen order.
-
-    A nested object becomes one column per inner key (``messages.total``), a list its JSON text,
-    null an empty cell; a row without some column leaves it empty.
-    """
-    flat = [_flat(r) for r in rows]
-    columns = list(dict.fromkeys(k for r in flat for k in r))
-    with atomic_output(path, "w") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns, restval="", lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(flat)
 
 
 def add_csv_argument(p: argparse.ArgumentParser, what: str) -> None:

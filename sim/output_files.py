@@ -8,11 +8,12 @@ Every package may import this module: it depends on the standard library only.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
@@ -88,3 +89,31 @@ def write_json(path: str | os.PathLike[str], data: Any) -> None:
     text = json.dumps(data, indent=1) + "\n"
     with atomic_output(path) as handle:
         handle.write(text)
+
+
+def _flat(row: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested objects become ``outer.inner`` columns; lists and booleans their JSON text; null an empty cell."""
+    out: dict[str, Any] = {}
+    for key, value in row.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(_flat(value, f"{name}."))
+        elif isinstance(value, list | tuple | bool):
+            out[name] = json.dumps(value, separators=(",", ":"))  # true/false as in the JSON
+        else:
+            out[name] = "" if value is None else value
+    return out
+
+
+def write_csv(path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]]) -> None:
+    """``rows`` as a CSV file (written atomically): the union of their keys as columns, in first-seen order.
+
+    A nested object becomes one column per inner key (``messages.total``), a list its JSON text,
+    null an empty cell; a row without some column leaves it empty.
+    """
+    flat = [_flat(r) for r in rows]
+    columns = list(dict.fromkeys(k for r in flat for k in r))
+    with atomic_output(path, "w") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns, restval="", lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(flat)

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 from catomnav.cli import main
-from catomnav.console import ProgressLines, write_csv
+from catomnav.runners.progress import ProgressLines
+from catomnav.sim.output_files import write_csv
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "results.md"
 # Objects whose keys are data (kind names, reasons, agent names, file names, cells), not names of quantities.

@@ -66,7 +66,7 @@ def test_evaluate_multi_agent_json_reports_the_shared_policy_and_the_astar_basel
     data = json.loads(capsys.readouterr().out)
     assert code == 0
     keys = {"agents", "episodes", "success_rate", "all_arrived", "makespan", "sum_of_motions", "conflicts"}
-    assert set(data) == keys | {"baseline"} and set(data["baseline"]) == keys
+    assert set(data) == keys | {"schema", "baseline"} and set(data["baseline"]) == keys
     assert data["agents"] == data["baseline"]["agents"] == 3 and data["episodes"] == 4
 
 
