@@ -202,9 +202,13 @@ def test_interrupting_a_command_over_zenoh_leaves_no_process(policy_file: Path, 
 
 def test_interrupting_a_reconfiguration_over_zenoh_exits_130() -> None:
     cli = subprocess.Popen(
-        [*CLI, "reconfigure", "--scenario", "ltoc1", "--transport", "zenoh"], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        [*CLI, "--progress-every", "0.2", "reconfigure", "--scenario", "ltoc1", "--transport", "zenoh"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
     )
-    time.sleep(3.0)  # the run takes longer than this
+    assert cli.stderr is not None
+    first = cli.stderr.readline()  # the first progress line: the run is under way (however slow the start-up)
+    assert b"progress" in first, first
     cli.send_signal(signal.SIGINT)
     _, err = cli.communicate(timeout=30)
     assert cli.returncode == 130 and b"interrupted" in err
