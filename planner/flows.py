@@ -142,10 +142,13 @@ class GoalCover:
     flow: dict[tuple[MMCoord, MMCoord], int]  # units over each goal edge, circulation-free
 
 
-def goal_cover(border: Iterable[MMCoord], positions: Iterable[MMCoord]) -> list[GoalCover]:
+def goal_cover(
+    border: Iterable[MMCoord], positions: Iterable[MMCoord], closed: Set[tuple[MMCoord, MMCoord]] = frozenset()
+) -> list[GoalCover]:
     """Solve the goal cover of every region reached from ``border`` through border MMs and ``positions``.
 
     Every border MM of a region solves the same problem in the original, so one solve per region.
+    ``closed`` MM links (faults) carry no unit.
     """
     borders, empties = set(border), set(positions)
     nodes = borders | empties
@@ -167,7 +170,7 @@ def goal_cover(border: Iterable[MMCoord], positions: Iterable[MMCoord]) -> list[
         capacity: dict[tuple[Hashable, Hashable], int] = {}
         for m in sorted(region):
             capacity[(SOURCE, m) if m in borders else (m, SINK)] = e if m in borders else 1
-            capacity.update({(m, n): n_nodes for n in mm_neighbours(m) if n in region})
+            capacity.update({(m, n): n_nodes for n in mm_neighbours(m) if n in region and (m, n) not in closed})
         _, flow = edmonds_karp(capacity, [SINK, SOURCE, *sorted(region)], SOURCE, SINK)
         in_region = sorted(region & borders)
         covers.append(
@@ -204,13 +207,15 @@ def global_flow(
     entry_flow: Mapping[MMCoord, int],
     closed: Set[MMCoord] = frozenset(),
     spread: bool = True,
+    links: Set[tuple[MMCoord, MMCoord]] = frozenset(),
 ) -> GlobalFlow:
     """The global flow with the capacities of docs/planners.md §4.1 step 2 (n = number of MMs).
 
     s* -> source: its units; source -> any adjacent MM: n; between MMs that are neither source nor
     border: n both ways; any MM -> adjacent border MM: n; border -> t*: its entry flow. ``closed``
-    MMs (filled pores) are never entered. With ``spread`` the maximum flow is :func:`spread_flow`'s
-    (units one at a time per MM, so queues count), else Edmonds-Karp's as in the original.
+    MMs (filled pores) are never entered, closed ``links`` (faults) never crossed. With ``spread`` the
+    maximum flow is :func:`spread_flow`'s (units one at a time per MM, so queues count), else
+    Edmonds-Karp's as in the original.
     """
     n = len(structure)
     border = set(entry_flow)
@@ -219,7 +224,7 @@ def global_flow(
     for u in sorted(structure):
         sends = u in supply or u not in closed
         for v in mm_neighbours(u):
-            if not sends or v not in structure or v in closed:
+            if not sends or v not in structure or v in closed or (u, v) in links:
                 continue
             if u in supply or v in border or (u in plain and v in plain):
                 capacity[(u, v)] = n

@@ -51,11 +51,22 @@ class _State:
     supply: dict[MMCoord, int]  # units still to leave each source
     drafts: list[tuple[MoveKind, tuple[MMCoord, ...], int, bool]] = field(default_factory=list)
     issues: list[str] = field(default_factory=list)
+    closed: frozenset[tuple[MMCoord, MMCoord]] = frozenset()  # MM links no unit can cross (faults)
+    spent: frozenset[MMCoord] = frozenset()  # MMs that stand but neither give a unit nor let one through
 
     @classmethod
-    def start(cls, initial: dict[MMCoord, bool], target: dict[MMCoord, bool]) -> _State:
-        state = cls(dict(target), set(initial), {m for m, f in initial.items() if f}, {})
+    def start(
+        cls,
+        initial: dict[MMCoord, bool],
+        target: dict[MMCoord, bool],
+        closed: Set[tuple[MMCoord, MMCoord]] = frozenset(),
+        spent: Set[MMCoord] = frozenset(),
+    ) -> _State:
+        filled = {m for m, f in initial.items() if f}
+        state = cls(dict(target), set(initial), filled, {}, closed=frozenset(closed), spent=frozenset(spent))
         for m, f in initial.items():
+            if m in state.spent:
+                continue
             if m not in target:
                 state.supply[m] = 2 if f else 1
             elif f and not target[m]:
@@ -65,7 +76,7 @@ class _State:
         return state
 
     def is_open(self, m: MMCoord) -> bool:
-        return m in self.present and m not in self.filled
+        return m in self.present and m not in self.filled and m not in self.spent
 
     def sources(self) -> list[MMCoord]:
         return sorted(s for s, k in self.supply.items() if k > 0)
@@ -176,7 +187,7 @@ def _border(state: _State) -> list[MMCoord]:
     return [
         m
         for m in sorted(state.present)
-        if m in state.target and state.is_open(m) and any(n in empty for n in mm_neighbours(m))
+        if m in state.target and state.is_open(m) and any(n in empty and (m, n) not in state.closed for n in mm_neighbours(m))
     ]
 
 
@@ -233,10 +244,10 @@ def _report_blocked(state: _State, units: Counter[MMCoord], what: str) -> None:
 def _build_round(state: _State, iteration: int, spread: bool) -> tuple[int, list[MMCoord], dict[MMCoord, int]]:
     """One two-stage round: goal cover, global flow, then units in a safe order. Returns (value, border, entry)."""
     border = _border(state)
-    covers = goal_cover(border, state.unbuilt())
+    covers = goal_cover(border, state.unbuilt(), state.closed)
     entry = {b: k for cover in covers for b, k in cover.entry_flow.items()}
     supply = {s: state.supply[s] for s in state.sources()}
-    flow = global_flow(state.present, supply, entry, state.filled, spread)
+    flow = global_flow(state.present, supply, entry, state.filled | state.spent, spread, state.closed)
     unreachable = sorted(set(state.unbuilt()) - {p for cover in covers for p in cover.positions})
     if unreachable:
         listed = ", ".join(map(str, unreachable[:5])) + (" ..." if len(unreachable) > 5 else "")
@@ -275,6 +286,8 @@ def _fill_round(state: _State, iteration: int, candidates: list[MMCoord]) -> int
     capacity: dict[tuple[Hashable, Hashable], int] = {(SOURCE, s): k for s, k in supply.items()}
     for u in sorted(state.present):
         for v in mm_neighbours(u):
+            if (u, v) in state.closed:
+                continue
             if state.is_open(v) and (u in supply or (state.is_open(u) and v not in supply)):
                 capacity[(u, v)] = n
     capacity.update({(x, SINK): 1 for x in candidates})
@@ -304,15 +317,26 @@ def _fill_candidates(state: _State) -> list[MMCoord]:
     return [m for m in sorted(state.present) if m in state.target and state.is_open(m)]
 
 
-def plan_two_stage(initial: MMSetLike, target: MMSetLike, *, max_rounds: int = 8, spread: bool = True) -> ReconfigurationPlan:
+def plan_two_stage(
+    initial: MMSetLike,
+    target: MMSetLike,
+    *,
+    max_rounds: int = 8,
+    spread: bool = True,
+    closed: Set[tuple[MMCoord, MMCoord]] = frozenset(),
+    spent: Set[MMCoord] = frozenset(),
+) -> ReconfigurationPlan:
     """G3 (docs/planners.md §4.1): goal cover + global flow, repeated on what is left while a round helps.
 
     The first round is the original's single computation; later rounds (rarely needed) replan what
     the first could not route, then surplus units fill target MMs. ``spread``: the global flow is
     :func:`spread_flow`'s rather than Edmonds-Karp's (``spread=False``: the original's flow).
+    ``closed``: MM links ``(from, to)`` no unit may cross (faults closed them); ``spent``: MMs that
+    stand but give no unit and let none through (a unit stopped in them). Without both, the plan of
+    the fault-free structure.
     """
     start, goal = as_mm_map(initial), as_mm_map(target)
-    state = _State.start(start, goal)
+    state = _State.start(start, goal, closed, spent)
     round_flows: list[int] = []
     first_border: list[MMCoord] = []
     first_entry: dict[MMCoord, int] = {}
