@@ -20,7 +20,7 @@ from . import wire
 from .step import STEP, Step
 from .wire import Cell, Record
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 WORLD_ID = 0  # the world authority; module ids are >= 1
 MAX_KIND = 127  # kind ids stay a one-byte msgpack fixint
 MAX_RECORDS = 16384  # longest GatherReply: a gathered region of a large ensemble
@@ -76,6 +76,12 @@ class Level(IntEnum):
 
     MM = 0
     CATOM = 1
+
+
+class ClosedReason(IntEnum):
+    """Why a reconfiguration hop is closed."""
+
+    NO_WAY = 1  # a Catom of the hop, refused by the world for a fault, has not reached its cell within the bound
 
 
 Seq = Annotated[int, wire.U32]
@@ -363,3 +369,28 @@ class CoordinateBack(Message):
     KIND = 24
     TRAFFIC = Traffic.MODULE
     step: StepField
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class HopClosed(Message):
+    """A unit's Catom to its leader: the hop of ``step`` is closed to it, for ``reason``."""
+
+    KIND = 40
+    TRAFFIC = Traffic.MODULE
+    step: StepField
+    reason: Annotated[ClosedReason, wire.EnumCode(ClosedReason)]
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class LinkClosed(Message):
+    """A unit's leader to the light keeper: ``unit`` cannot cross from the MM whose seed is ``source`` into the
+    one whose seed is ``target``, for ``reason``; the unit stops where it is."""
+
+    KIND = 41
+    TRAFFIC = Traffic.MODULE
+    unit: NodeId
+    source: CellField
+    target: CellField
+    reason: Annotated[ClosedReason, wire.EnumCode(ClosedReason)]

@@ -39,6 +39,7 @@ import numpy as np
 from ..messaging import NO_LOSS, TRANSPORTS, WORLD_ID, CounterSnapshot, LossModel, result_messages
 from ..messaging.rounds import BARRIER_TIMEOUT_S, MemoryRounds, RoundDelivery, ZenohRounds
 from ..modules.reconfiguration import METHODS, ReconfigurationCatom, ReconfigurationSetup, ReconfigurationTuning
+from ..modules.reconfiguration.keeper import Replan
 from ..modules.reconfiguration.tuning import DEFAULT_TUNING
 from ..modules.runtime import VirtualClock
 from ..planner.maxflow import plan_two_stage
@@ -48,7 +49,7 @@ from ..planner.traffic_light import Deadlock, deadlock_in
 from ..policies.numpy_policy import DEFAULT_POLICY, load_policy
 from ..sim.cell_guard import CellGuard
 from ..sim.faults import FAULT_KINDS, ConnectorFault, DeadModule, Fault, FaultyCell, describe
-from ..sim.lattice import neighbours
+from ..sim.lattice import Cell, neighbours
 from ..sim.reconfiguration_scenarios import (
     ReconfigurationError,
     ReconfigurationScenario,
@@ -61,6 +62,7 @@ from ..sim.world_authority import RoundAuthority, is_connected
 from .run_id import run_id
 
 FLOWS = ("spread", "edmonds-karp")  # the global flow of the plan (see ``plan_two_stage``)
+FAULT_WHERE = ("crossed", "ends", "anywhere")  # where ``draw_faults`` puts the faults
 STALL_ROUNDS = 150
 LIVELOCK_ROUNDS = 5 * STALL_ROUNDS  # Catoms moving all that time without one reaching its cell: going round in circles
 MESSAGE_HOPS = 8  # a round's module-to-module messages are answered within it, up to this many hops deep
@@ -85,6 +87,8 @@ class ReconfigureConfig:
     flow: str = "spread"
     faults: int = 0
     kind: str = "connector"
+    fault_where: str = "crossed"  # the MMs the faults are drawn on (``draw_faults``)
+    fault_round: int | None = None  # the round the faults appear in (None: before the run starts)
     seed: int = 0
     policy: str = DEFAULT_POLICY
     sessions: int = 2  # zenoh: client sessions the Catoms are spread over
@@ -108,6 +112,10 @@ class ReconfigureConfig:
             raise ValueError(f"fault kind must be one of {', '.join(FAULT_KINDS)}, got {self.kind!r}")
         if self.faults < 0:
             raise ValueError("faults must be >= 0")
+        if self.fault_where not in FAULT_WHERE:
+            raise ValueError(f"fault placement must be one of {', '.join(FAULT_WHERE)}, got {self.fault_where!r}")
+        if self.fault_round is not None and not 1 <= self.fault_round <= self.max_rounds:
+            raise ValueError(f"the fault round must be in 1..{self.max_rounds}, got {self.fault_round}")
         if self.sessions < 1:
             raise ValueError("sessions must be at least 1")
         if not 0 < self.barrier_timeout <= 3600:
@@ -164,6 +172,9 @@ class ReconfigureResult:
     forced: int = 0  # motions of policy legs with a single way on (no view asked, no policy needed)
     plans: dict[str, int] = field(default_factory=dict)  # placement searches: solved, cache hits
     stall: Stall | None = None
+    target_reachable: bool = True  # no re-plan proved the target out of reach
+    replans: list[dict[str, Any]] = field(default_factory=list)  # each re-plan after a closed hop (``replan_json``)
+    fault_log: list[dict[str, Any]] = field(default_factory=list)  # per fault: the round it appeared, the round first met
     wall_s: float = 0.0
     loss: float = 0.0  # share of module-to-module messages lost on purpose
     world_loss: float = 0.0  # share of world messages lost on purpose
@@ -181,6 +192,10 @@ class ReconfigureResult:
         return {
             "success": self.success,
             "target_reached": self.target_reached,
+            "target_reachable": self.target_reachable,
+            "replans": len(self.replans),
+            "closed_links": self.replans[-1]["closed_links"] if self.replans else [],
+            "replan_log": self.replans,
             "collisions": self.collisions,
             "deadlock": self.deadlock,
             "iterations": self.iterations,
@@ -197,6 +212,7 @@ class ReconfigureResult:
             "connected": self.connected,
             "denials": self.denials,
             "faults": self.faults,
+            "fault_log": self.fault_log,
             "policy_legs": self.policy_legs,
             "policy_fallbacks": self.fallbacks,
             "policy_decisions": self.decisions,
@@ -207,6 +223,41 @@ class ReconfigureResult:
             "world_loss": self.world_loss,
             "wall_s": round(self.wall_s, 3),
         }
+
+
+class FaultLog:
+    """When each fault of a run appeared (round 0: before the start) and when a motion first met it.
+
+    A fault is met by a motion the world refused for a fault that it acts on: a faulty cell the motion
+    leaves or enters, a broken connector facing either cell, a dead module next to both (a pivot).
+    """
+
+    def __init__(self, faults: list[Fault], world: World) -> None:
+        self.faults, self.world = faults, world
+        self.appeared: dict[Fault, int] = {}
+        self.met: dict[Fault, int] = {}
+
+    def appear(self, at: int) -> None:
+        """Every fault appears in round ``at`` (0: before the start)."""
+        self.appeared.update(dict.fromkeys(self.faults, at))
+
+    def meet(self, at: int, refused: list[tuple[Cell, Cell]]) -> None:
+        """The motions (source, target) refused for a fault in round ``at``."""
+        for source, target in refused:
+            for fault in self.faults:
+                if fault in self.appeared and fault not in self.met and self._acts_on(fault, source, target):
+                    self.met[fault] = at
+
+    def _acts_on(self, fault: Fault, source: Cell, target: Cell) -> bool:
+        if isinstance(fault, FaultyCell):
+            return fault.cell in (source, target)
+        cell = self.world.cell_of(fault.module)
+        if isinstance(fault, ConnectorFault):
+            return neighbours(cell)[fault.direction] in (source, target)
+        return cell in neighbours(source) and cell in neighbours(target)
+
+    def to_json(self) -> list[dict[str, Any]]:
+        return [{"fault": describe(f), "appeared": self.appeared.get(f), "met": self.met.get(f)} for f in self.faults]
 
 
 @dataclass
@@ -221,27 +272,53 @@ class WorldSensing:
 DRAWS_PER_FAULT = 64
 
 
-def draw_faults(scaffold: Scaffold, plan: ReconfigurationPlan, count: int, kind: str, seed: int) -> list[Fault]:
-    """``count`` faults of ``kind`` on the MMs the units cross and that stay (their frames are the units' pivots).
+def fault_mms(plan: ReconfigurationPlan, where: str) -> list[MMCoord]:
+    """The MMs faults are drawn on, all of them MMs that stay (in the initial and the target shape).
+
+    ``crossed``: those the units cross (their frames are the units' pivots); ``ends``: those where
+    the units' ways start and end, the first MM each unit enters after its source and the MM that
+    builds or fills its target; ``anywhere``: every MM that stays.
+    """
+    stays = set(plan.target) & set(plan.initial)
+    if where == "crossed":
+        mms = {m for move in plan.moves for m in move.path[1:-1]}
+    elif where == "ends":
+        mms = {m for move in plan.moves for m in (move.path[1], move.destination, move.target)}
+    else:
+        mms = stays
+    return sorted(mms & stays)
+
+
+def draw_faults(
+    scaffold: Scaffold,
+    plan: ReconfigurationPlan,
+    count: int,
+    kind: str,
+    seed: int,
+    where: str = "crossed",
+    spare: frozenset[int] = frozenset(),
+) -> list[Fault]:
+    """``count`` faults of ``kind`` on the MMs ``where`` says (:func:`fault_mms`).
 
     Connector faults break a connector of such a frame Catom that faces a free cell; dead modules
     are frame Catoms of such MMs; faulty cells are free cells of their pores. A unit's own Catoms
     and the cells it builds are never hit: a fault there would make the target impossible, not
-    harder. Each draw picks an MM, then a cell or Catom of it, then a connector; a repeat is drawn
+    harder; nor are the ``spare`` modules (the keeper, for faults that appear during the run).
+    Each draw picks an MM, then a cell or Catom of it, then a connector; a repeat is drawn
     again. Past ``DRAWS_PER_FAULT * count`` draws the faults still missing are drawn without
     replacement from those not yet drawn, so the draw always ends. More faults than there are
     distinct ones is a :class:`ReconfigurationError`.
     """
     if count == 0:
         return []
-    crossed = sorted({m for move in plan.moves for m in move.path[1:-1] if m in plan.target and m in plan.initial})
+    crossed = fault_mms(plan, where)
     if not crossed:
         return []
-    choices = _fault_choices(scaffold, plan, crossed, kind)
+    choices = _fault_choices(scaffold, plan, crossed, kind, spare)
     candidates = list(dict.fromkeys(f for options, fallback in choices for f in _flatten(options, fallback)))
     if count > len(candidates):
         raise ReconfigurationError(
-            f"--faults {count}: only {len(candidates)} distinct {kind} faults lie on the MMs the units cross"
+            f"--faults {count}: only {len(candidates)} distinct {kind} faults lie on the MMs --fault-where {where} names"
         )
     rng = np.random.default_rng(seed)
     faults: dict[Fault, None] = {}
@@ -273,7 +350,9 @@ def _flatten(options: list[Any], fallback: Any) -> list[Fault]:
     return out
 
 
-def _fault_choices(scaffold: Scaffold, plan: ReconfigurationPlan, crossed: list[MMCoord], kind: str) -> list[_Choice]:
+def _fault_choices(
+    scaffold: Scaffold, plan: ReconfigurationPlan, crossed: list[MMCoord], kind: str, spare: frozenset[int]
+) -> list[_Choice]:
     """Per crossed MM, what a draw may pick in it: a free cell of its pores, a frame Catom, then a free connector."""
     world = scaffold.world()
     finals = {c for move in plan.moves for c in scaffold.tiling.meta_module(move.target, True).cells}
@@ -292,7 +371,7 @@ def _fault_choices(scaffold: Scaffold, plan: ReconfigurationPlan, crossed: list[
         modules = [world.module_at(cell) for cell in frame]
         assert all(m is not None for m in modules)
         if kind == "module":
-            choices.append(([DeadModule(m) for m in modules], None))
+            choices.append(([DeadModule(m) for m in modules if m not in spare], None))
             continue
         per_catom = []
         for cell, module in zip(frame, modules, strict=True):
@@ -300,6 +379,18 @@ def _fault_choices(scaffold: Scaffold, plan: ReconfigurationPlan, crossed: list[
             per_catom.append(([ConnectorFault(module, d) for d in free_dirs], ConnectorFault(module, 0)))
         choices.append((per_catom, None))
     return choices
+
+
+def replan_json(replan: Replan, at: int) -> dict[str, Any]:
+    """One re-plan as JSON: when, the closed MM links (from, to, why), the stranded units, the flow against the demand."""
+    return {
+        "round": at,
+        "closed_links": [{"from": list(a), "to": list(b), "reason": reason.name.lower()} for a, b, reason in replan.closed],
+        "stranded_units": list(replan.stranded),
+        "flow": replan.flow,
+        "demand": replan.demand,
+        "target_reachable": replan.reachable,
+    }
 
 
 def target_cells(scaffold: Scaffold, plan: ReconfigurationPlan) -> set[tuple[int, int, int]]:
@@ -326,7 +417,9 @@ class Reconfiguration:
         self.scenario = config.scenario_of()
         self.plan = plan_two_stage(self.scenario.initial, self.scenario.target, spread=config.flow == "spread")
         self.scaffold = self.scenario.initial_scaffold()
-        self.faults = draw_faults(self.scaffold, self.plan, config.faults, config.kind, config.seed)
+        # faults that appear during the run spare the keeper (the one Catom every unit talks to)
+        spare = frozenset({ReconfigurationSetup.of(self.plan, self.scaffold).keeper}) if config.fault_round else frozenset()
+        self.faults = draw_faults(self.scaffold, self.plan, config.faults, config.kind, config.seed, config.fault_where, spare)
         self.policy = load_policy(config.policy) if config.method == "rl" else None
 
     def run(self, progress: RoundProgress | None = None) -> ReconfigureResult:
@@ -339,10 +432,11 @@ class Reconfiguration:
         scaffold = self.scaffold
         assert scaffold is not None
         world = scaffold.world()
-        world.set_faults(self.faults)
+        at_start = self.faults if config.fault_round is None else []
+        world.set_faults(at_start)
         self.world = world
         self.initial_world = world.copy()
-        dead = frozenset(f.module for f in self.faults if isinstance(f, DeadModule))
+        dead = frozenset(f.module for f in at_start if isinstance(f, DeadModule))
         setup = ReconfigurationSetup.of(plan, scaffold, dead, config.method, tuning=config.tuning)
         delivery = self._delivery()
         try:
@@ -381,12 +475,21 @@ class Reconfiguration:
         delivery.deliver_world()
         authority.start()
         leaders = [c.leader for c in catoms if c.leader is not None]
+        keeper = next(c.keeper for c in catoms if c.keeper is not None)
+        replanned: list[int] = []  # the round of each re-plan
         stall: Stall | None = None
         quiet = 0
         rounds = 0
         arrivals, arrived_at = 0, 0  # legs ended so far, and the round the last one did
+        log = FaultLog(self.faults, world)
+        if config.fault_round is None:
+            log.appear(0)
         while not all(leader.finished for leader in leaders) and rounds < config.max_rounds:
             rounds += 1
+            if rounds == config.fault_round:
+                for fault in self.faults:
+                    authority.strike(fault)
+                log.appear(rounds)
             delivery.deliver_modules()
             for catom in catoms:
                 if catom.inbox or catom.busy:
@@ -398,7 +501,13 @@ class Reconfiguration:
                     if catom.inbox:
                         catom.on_round()
             delivery.deliver_world()
-            if authority.end_round():
+            replanned += [rounds] * (len(keeper.replans) - len(replanned))
+            if keeper.unreachable:
+                break  # an honest end: the keeper proved the target out of reach
+            moved = authority.end_round()
+            log.meet(rounds, authority.tally.faulted)
+            authority.tally.faulted.clear()
+            if moved:
                 sensing.version += 1
                 quiet = 0
             else:
@@ -415,7 +524,7 @@ class Reconfiguration:
             if progress is not None and rounds % PROGRESS_EVERY == 0:
                 progress(rounds, sum(leader.finished for leader in leaders), len(leaders))
         else:
-            if not all(leader.finished for leader in leaders):
+            if not all(leader.finished for leader in leaders) and not keeper.unreachable:
                 stall = self._stall(rounds - quiet)
         time_steps = stall.round if stall else rounds
         tally = authority.tally
@@ -436,12 +545,15 @@ class Reconfiguration:
             messages=delivery.snapshot(),
             denials=dict(tally.denials),
             faults=[describe(f) for f in self.faults],
+            fault_log=log.to_json(),
             policy_legs=sum(c.policy_legs for c in catoms),
             fallbacks=sum(c.fallbacks for c in catoms),
             decisions=sum(c.decisions for c in catoms),
             forced=sum(c.forced for c in catoms),
             plans={"searched": cache.misses, "cached": cache.hits},
             stall=stall,
+            target_reachable=not keeper.unreachable,
+            replans=[replan_json(r, at) for r, at in zip(keeper.replans, replanned, strict=True)],
             wall_s=time.perf_counter() - began,
             loss=config.loss.module,
             world_loss=config.loss.world,

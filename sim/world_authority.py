@@ -229,17 +229,7 @@ class WorldAuthority:
         self._answers[module] = (seq, [*sent, *messages])
 
     def _strike(self, fault: Fault) -> None:
-        """A scheduled fault appears: the modules it hits learn their new broken connectors, a dying one stops."""
-        world = self.world
-        before = {m: broken_mask(world.cell_of(m), world.resolved_faults) for m in self.live}
-        world.add_fault(fault)
-        if isinstance(fault, DeadModule) and fault.module in self.live:
-            self.live -= {fault.module}
-            self.dead.add(fault.module)
-            shut_down(self.endpoint, [fault.module])
-        for module in sorted(self.live):
-            if broken_mask(world.cell_of(module), world.resolved_faults) != before[module]:
-                self._send(start_message(world, module, self.endpoint.envelope(module)))
+        self.live = strike(self.world, self.endpoint, self.live, self.dead, fault)
 
     def _judge(self, module: int, target: Cell, pivot: Cell) -> Motion | DenyReason:
         """The motion to carry out, or why not.
@@ -255,6 +245,23 @@ class WorldAuthority:
         if module == self.mover and self.max_steps and self.tally.requests >= self.max_steps:
             return DenyReason.STEP_LIMIT
         return judge_motion(self.world, self.rule, module, target, pivot)
+
+
+def strike(world: World, endpoint: Endpoint, live: frozenset[int], dead: set[int], fault: Fault) -> frozenset[int]:
+    """A fault appears during the run: the modules it hits learn their new broken connectors, a dying one stops.
+
+    Returns the modules still live (``dead`` gains the dying one).
+    """
+    before = {m: broken_mask(world.cell_of(m), world.resolved_faults) for m in live}
+    world.add_fault(fault)
+    if isinstance(fault, DeadModule) and fault.module in live:
+        live -= {fault.module}
+        dead.add(fault.module)
+        shut_down(endpoint, [fault.module])
+    for module in sorted(live):
+        if broken_mask(world.cell_of(module), world.resolved_faults) != before[module]:
+            endpoint.send(start_message(world, module, endpoint.envelope(module)))
+    return live
 
 
 def contacts_message(world: World, module: int, envelope: Envelope) -> NeighbourChanged:
@@ -338,6 +345,7 @@ class RoundTally:
     denials: Counter[str] = field(default_factory=Counter)  # by DenyReason name
     collisions: int = 0  # motions carried out although they conflict with another one of the same round
     disconnected: int = 0  # rounds after which the structure was found in pieces (verify mode)
+    faulted: list[tuple[Cell, Cell]] = field(default_factory=list)  # (source, target) of each motion refused for a fault
 
 
 class RoundAuthority:
@@ -419,6 +427,8 @@ class RoundAuthority:
                 verdict = DenyReason.DISCONNECTS
             if isinstance(verdict, DenyReason):
                 self.tally.denials[verdict.name] += 1
+                if verdict is DenyReason.FAULT:
+                    self.tally.faulted.append((world.cell_of(module), msg.target))
                 self._send(MotionDeny(msg.seq, verdict, **self.endpoint.envelope(module)))
                 continue
             world.apply(verdict)
@@ -438,6 +448,10 @@ class RoundAuthority:
         self.tally.motions += len(moved)
         self.moved = moved
         return moved
+
+    def strike(self, fault: Fault) -> None:
+        """``fault`` appears now, between rounds (``strike``)."""
+        self.live = strike(self.world, self.endpoint, self.live, self.dead, fault)
 
     def _check(self, moved: list[Motion]) -> None:
         """Count what the guard should have excluded: two motions of the round sharing a cell, or a moving pivot."""

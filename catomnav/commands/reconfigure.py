@@ -27,7 +27,7 @@ from ..messaging import TRANSPORTS, LossModel
 from ..modules.reconfiguration import METHODS
 from ..policies.numpy_policy import PolicyFileError
 from ..render import render_before_after
-from ..runners.reconfiguration import FLOWS, Reconfiguration, ReconfigureConfig, ReconfigureResult
+from ..runners.reconfiguration import FAULT_WHERE, FLOWS, Reconfiguration, ReconfigureConfig, ReconfigureResult
 from ..sim.faults import FAULT_KINDS
 from ..sim.observation import LayoutMismatchError
 from ..sim.reconfiguration_scenarios import reconfiguration_names
@@ -68,8 +68,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="zenoh only: client sessions the Catoms are spread over (default: 2)",
     )
-    p.add_argument("--faults", type=fault_count, default=0, metavar="K", help="faults on the MMs the units cross (default: 0)")
+    p.add_argument(
+        "--faults", type=fault_count, default=0, metavar="K", help="faults on the MMs --fault-where names (default: 0)"
+    )
     p.add_argument("--kind", choices=FAULT_KINDS, default="connector", help="fault kind (default: connector)")
+    p.add_argument(
+        "--fault-where",
+        choices=FAULT_WHERE,
+        default="crossed",
+        help="the MMs that stay the faults are drawn on: crossed (default: those the units cross), ends (the first MM"
+        " each unit enters and the MM that builds or fills its target) or anywhere",
+    )
+    p.add_argument(
+        "--fault-round",
+        type=int_range(1, 50_000),
+        metavar="R",
+        help="the faults appear at round R, while units move (default: before the run starts)",
+    )
     p.add_argument("--seed", type=seed, default=0, help="seed of the fault draw (default: 0)")
     p.add_argument("--policy", default="default", help="policy for --method rl: policy.npz, a run directory, or 'default'")
     p.add_argument("--verify", action="store_true", help="check collisions and connectivity after every round (slower)")
@@ -86,6 +101,8 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
         raise UsageError("--initial needs --target")
     if args.target is not None and args.initial is None:
         raise UsageError("--target goes with --initial (a --scenario has its own target)")
+    if args.fault_round is not None and not args.faults:
+        raise UsageError("--fault-round goes with --faults K")
     if args.sessions is not None and args.transport != "zenoh":
         raise UsageError("--sessions goes with --transport zenoh")
     with as_usage_error():
@@ -99,6 +116,8 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
             sessions=2 if args.sessions is None else args.sessions,
             faults=args.faults,
             kind=args.kind,
+            fault_where=args.fault_where,
+            fault_round=args.fault_round,
             seed=args.seed,
             policy=args.policy,
             verify=args.verify,
@@ -155,6 +174,9 @@ def print_table(result: ReconfigureResult) -> None:
         ("collisions", result.collisions),
         ("deadlock", result.deadlock),
         ("connected", result.connected),
+        ("target reachable", result.target_reachable),
+        ("re-plans", len(result.replans)),
+        ("closed MM links", ", ".join(f"{c['from']} -> {c['to']}" for c in data["closed_links"]) or "none"),
         ("denied motions", ", ".join(f"{k} {v}" for k, v in sorted(result.denials.items())) or "none"),
         ("faults", ", ".join(result.faults) or "none"),
         ("policy legs / A* took over", f"{result.policy_legs} / {result.fallbacks}" if result.method == "rl" else None),

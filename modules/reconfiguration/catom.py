@@ -13,14 +13,17 @@ from dataclasses import replace
 
 from ...messaging import (
     WORLD_ID,
+    ClosedReason,
     Coordinate,
     CoordinateBack,
     DenyReason,
     DropReason,
+    HopClosed,
     Level,
     LightGrant,
     LightRelease,
     LightRequest,
+    LinkClosed,
     Message,
     MotionDeny,
     MotionDone,
@@ -35,7 +38,7 @@ from ...sim.motion_rules import motion_rules
 from ..firmware import REPLY_TIMEOUT_S, Catom, Clock
 from ..navigator import Navigator, Policy
 from .keeper import LightKeeper
-from .leader import Action, Order, UnitLeader
+from .leader import Action, ClosedLink, Order, UnitLeader
 from .leg import Leg, LegWalker
 from .plan_setup import ReconfigurationSetup, Sensing
 from .step import Step
@@ -87,6 +90,8 @@ class ReconfigurationCatom(Catom):
                 LightRequest: self.on_light_request,
                 LightGrant: self.on_light_grant,
                 LightRelease: self.on_light_release,
+                HopClosed: self.on_hop_closed,
+                LinkClosed: self.on_link_closed,
             }
         )
 
@@ -131,6 +136,20 @@ class ReconfigurationCatom(Catom):
                     self._send(Coordinate(action.step, action.cell, **self.endpoint.envelope(action.catom)))
                 continue
             assert self.unit is not None
+            if isinstance(action, ClosedLink):
+                tiling = self.setup.tiling
+                closed = LinkClosed(
+                    self.unit,
+                    tiling.seed(action.source),
+                    tiling.seed(action.target),
+                    ClosedReason.NO_WAY,
+                    **self.endpoint.envelope(self.setup.keeper),
+                )
+                if self.keeper is not None:
+                    self.keeper.on_link_closed(closed)
+                else:
+                    self._send(closed)
+                continue
             kind = LightRelease if action.release else LightRequest
             msg = kind(Level.MM, self.unit, self.setup.tiling.seed(action.mm), **self.endpoint.envelope(self.setup.keeper))
             if self.keeper is not None:
@@ -155,7 +174,43 @@ class ReconfigurationCatom(Catom):
         if self.keeper is not None and msg.level == Level.MM and self._from_its_leader(msg):
             self._keeper_handle(msg)
 
-    def _from_its_leader(self, msg: LightRequest | LightRelease) -> bool:
+    def on_link_closed(self, msg: LinkClosed) -> None:
+        if self.keeper is None or not self._from_its_leader(msg):
+            return
+        path, tiling = self.setup.units[msg.unit].move.path, self.setup.tiling
+        link = (tiling.coord_of(msg.source), tiling.coord_of(msg.target))
+        hops = set(zip(path, path[1:], strict=False))
+        if msg.source != tiling.seed(link[0]) or msg.target != tiling.seed(link[1]) or link not in hops:
+            self.drop(DropReason.CONTRADICTS)  # not a hop of that unit's path
+            return
+        self.keeper.on_link_closed(msg)
+
+    def on_hop_closed(self, msg: HopClosed) -> None:
+        if self.leader is None or self.setup.unit_of.get(msg.sender) != self.unit:
+            return
+        self._hop_closed(msg.step)
+
+    def _hop_closed(self, step: Step) -> None:
+        assert self.leader is not None
+        segment, n_hops = step.segment, len(self.leader.hops)
+        if not 0 <= segment.a < segment.b <= n_hops:
+            self.drop(DropReason.CONTRADICTS)
+            return
+        self._act(self.leader.on_hop_closed(step))
+
+    def _close_hop(self, leg: Leg) -> None:
+        """Refused for a fault and still short of its cell ``closed_looks`` looks later: the hop is closed to it."""
+        assert self.unit is not None
+        self.leg = None
+        self.navigator = None
+        self.moving = False
+        leader = self.setup.units[self.unit].leader
+        if leader == self.node_id:
+            self._hop_closed(leg.step)
+        else:
+            self._send(HopClosed(leg.step, ClosedReason.NO_WAY, **self.endpoint.envelope(leader)))
+
+    def _from_its_leader(self, msg: LightRequest | LightRelease | LinkClosed) -> bool:
         """A light message names a unit of the plan and comes from that unit's leader; others are dropped."""
         units = self.setup.units
         if 0 <= msg.unit < len(units) and units[msg.unit].leader == msg.sender:
@@ -234,6 +289,11 @@ class ReconfigurationCatom(Catom):
             if aside is not None:
                 self._request(aside.target, aside.pivot)
             return
+        if leg.faulted:
+            leg.since_fault += 1
+            if leg.since_fault >= self.setup.tuning.closed_looks:
+                self._close_hop(leg)
+                return
         walker.movers(leg)  # keeps watching who moves, for when it holds
         if leg.policy and self.navigator is None:
             tuning = self.setup.tuning
@@ -337,6 +397,7 @@ class ReconfigurationCatom(Catom):
         self.moving = False
         if msg.reason is DenyReason.FAULT:
             leg.blocked.add((self.cell, self._requested))  # a broken connector stays broken
+            leg.faulted += 1
         if msg.reason in (DenyReason.FAULT, DenyReason.RULES, DenyReason.BAD_PIVOT):
             leg.path = None
             if self.navigator is not None:

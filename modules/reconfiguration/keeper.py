@@ -1,17 +1,21 @@
 """The light keeper: the MM traffic light of every MM, admitting units in the plan's order.
 
 One Catom that never moves keeps it (docs/reconfiguration.md §3.1): ``LightRequest`` in,
-``LightGrant`` out, ``LightRelease`` when a unit has entirely left an MM.
+``LightGrant`` out, ``LightRelease`` when a unit has entirely left an MM. A ``LinkClosed`` (a unit
+found its hop closed by faults) makes it plan the flow again on the structure of the moment
+(:class:`Replan`, docs/reconfiguration.md §6).
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Iterable
+from dataclasses import dataclass
 
-from ...messaging import LightGrant, LightRelease, LightRequest
+from ...messaging import ClosedReason, LightGrant, LightRelease, LightRequest, LinkClosed
+from ...planner.maxflow import plan_two_stage
 from ...planner.mm_graph import keeps_connected, mm_neighbours
-from ...planner.plan import UnitMove
+from ...planner.plan import MoveKind, UnitMove
 from ...planner.traffic_light import LightCoordinator, WaitLink
 from ...sim.scaffold import MMCoord
 from .plan_setup import ReconfigurationSetup
@@ -34,6 +38,26 @@ def _leads_to(waits_for: dict[int, set[int]], a: int, b: int) -> bool:
                 seen.add(n)
                 todo.append(n)
     return False
+
+
+@dataclass(frozen=True)
+class Replan:
+    """The flow planned again on the structure of the moment, without the MM links faults closed.
+
+    ``stranded`` units stopped where their hop closed, their Catoms spread over the MMs they held:
+    those MMs give no unit and let none through. ``flow`` is how many of the units the target still
+    needs (``demand``) the sources left can bring to it on what is open: a flow smaller than the
+    demand proves the target out of reach; so do stranded units (their Catoms stand off the target).
+    """
+
+    closed: tuple[tuple[MMCoord, MMCoord, ClosedReason], ...]
+    stranded: tuple[int, ...]
+    flow: int
+    demand: int
+
+    @property
+    def reachable(self) -> bool:
+        return not self.stranded and self.flow >= self.demand
 
 
 class LightKeeper:
@@ -88,6 +112,10 @@ class LightKeeper:
             waits_for[s.index].update(e for e, _ in waits)
         self.overtaken: set[int] = set()  # moves a later one went ahead of: they are not overtaken again
         self.set_out: set[int] = set()  # units whose start was admitted
+        self.filled: set[MMCoord] = {m for m, f in plan.initial.items() if f}
+        self.closed: dict[tuple[MMCoord, MMCoord], ClosedReason] = {}  # MM links faults closed, as units reported them
+        self.stranded: set[int] = set()  # units stopped where their hop closed
+        self.replans: list[Replan] = []
 
     def _met(self, move: int, mm: MMCoord | None) -> bool:
         """Move ``move`` has left ``mm`` (with None: is done)."""
@@ -146,16 +174,49 @@ class LightKeeper:
         move = self.setup.plan.moves[msg.unit]
         grants = self.coordinator.release(msg.unit, mm)
         self.left[msg.unit].add(mm)
+        if mm == move.source:
+            self.filled.discard(mm)
         if mm == move.source and move.empties_source:
             self.structure.discard(mm)
             self.emptying.pop(mm, None)
         if mm == move.target:
             self.done.add(msg.unit)
             self.structure.add(mm)
+            if move.kind is MoveKind.FILL:
+                self.filled.add(mm)
         waiting, self.held = self.held, []
         for held in waiting:
             grants += self.on_request(held)
         return grants
+
+    def on_link_closed(self, msg: LinkClosed) -> None:
+        """Unit ``msg.unit`` stopped: it cannot cross that MM link. Plan the flow again without the closed links."""
+        tiling = self.setup.tiling
+        self.closed[(tiling.coord_of(msg.source), tiling.coord_of(msg.target))] = msg.reason
+        self.stranded.add(msg.unit)
+        self.held = [h for h in self.held if h.unit != msg.unit]
+        self.replans.append(self.replan())
+
+    def replan(self) -> Replan:
+        """The flow of the units not yet delivered on the structure of the moment, without the closed links.
+
+        The sources of stranded units (partly dismantled) and the MMs they hold give no unit and let
+        none through; every other source still standing gives its units (those under way included).
+        """
+        plan = self.setup.plan
+        spent = {m for u in self.stranded for m in self.coordinator.light.held_by(u)}
+        spent |= {plan.moves[u].source for u in self.stranded if plan.moves[u].source in self.structure}
+        current = {m: m in self.filled for m in self.structure}
+        target = plan.target
+        demand = sum(t not in self.structure for t in target) + sum(f and t not in self.filled for t, f in target.items())
+        found = plan_two_stage(current, target, closed=set(self.closed), spent=spent)
+        closed = tuple((a, b, reason) for (a, b), reason in sorted(self.closed.items()))
+        return Replan(closed, tuple(sorted(self.stranded)), demand - len(found.unbuilt) - len(found.unfilled), demand)
+
+    @property
+    def unreachable(self) -> bool:
+        """The last re-plan proved the target out of reach."""
+        return bool(self.replans) and not self.replans[-1].reachable
 
     def wait_links(self) -> list[WaitLink]:
         """Who waits for whom at MM level: queued at a red light, or held back by a plan dependency."""

@@ -40,7 +40,15 @@ class LightCall:
     release: bool = False
 
 
-Action = Order | LightCall
+@dataclass(frozen=True)
+class ClosedLink:
+    """Tell the keeper that the unit cannot cross from ``source`` into ``target`` (it stops where it is)."""
+
+    source: MMCoord
+    target: MMCoord
+
+
+Action = Order | LightCall | ClosedLink
 
 
 @dataclass
@@ -153,6 +161,7 @@ class UnitLeader:
         self.to_ask: list[MMCoord] = []
         self.settled: dict[int, Cell] = {}  # members standing still where the plan put them (bridges, final cells)
         self.finished = False
+        self.closed: tuple[MMCoord, MMCoord] | None = None  # the MM link a Catom found closed: the unit stopped there
 
     def _request(self, mms: tuple[MMCoord, ...]) -> list[Action]:
         for mm in mms:
@@ -183,7 +192,17 @@ class UnitLeader:
     @property
     def waiting_for_plan(self) -> bool:
         """A segment could start but no plan was found yet: worth trying again once the occupancy changed."""
-        return any(hop.plan is None and self._ready(i) for i, hop in enumerate(self.hops))
+        return self.closed is None and any(hop.plan is None and self._ready(i) for i, hop in enumerate(self.hops))
+
+    def on_hop_closed(self, step: Step) -> list[Action]:
+        """A Catom of the unit found the hop of ``step`` closed: the unit stops, and the keeper hears which MM link.
+
+        The Catom's own rule bounds the wait (``tuning.closed_looks``); the first report is enough.
+        """
+        if self.closed is not None or self.finished:
+            return []
+        self.closed = (self.path[step.segment.a], self.path[step.segment.b])
+        return [ClosedLink(*self.closed)]
 
     def _ready(self, i: int) -> bool:
         hop = self.hops[i]
@@ -284,6 +303,8 @@ class UnitLeader:
     def advance(self) -> list[Action]:
         """Start what can start: plans of segments whose lights are green, then the next Catom of every idle segment."""
         actions: list[Action] = []
+        if self.closed is not None:
+            return actions
         i = 0
         while i < len(self.hops):
             hop = self.hops[i]
@@ -416,6 +437,8 @@ class UnitLeader:
         """What this unit waits for, in words (for a deadlock report)."""
         if self.finished:
             return []
+        if self.closed is not None:
+            return [f"unit {self.index} stopped: its hop {self.closed[0]} -> {self.closed[1]} is closed"]
         if self.asked is not None:
             return [f"unit {self.index} waits for the light of MM {self.asked}"]
         out = []

@@ -45,6 +45,8 @@ class Leg:
     pause: int = 0  # rounds to stay put after giving way
     fills: frozenset[Cell] = frozenset()  # the unit's final cells in the region, which unit-mates fill meanwhile
     held_for: int = 0  # times it has looked while holding since it last made room (again when messages come mid-round)
+    faulted: int = 0  # motions the world refused it for a fault in this leg
+    since_fault: int = 0  # looks since the first of them (not held), without reaching the goal
 
     @classmethod
     def start(cls, setup: ReconfigurationSetup, unit: int, step: Step, here: Cell, goal: Cell) -> Leg:

@@ -51,6 +51,9 @@ class ReconfigurationTuning:
     max_backoff: int = 32
     """Rounds with motions (>= 1): the longest wait before a failed placement search is tried again (the wait
     doubles from 1); once reached on the last placement, the hop starts over from the first."""
+    closed_looks: int = 40
+    """Looks (>= 1): a Catom the world refused a motion for a fault that has not reached its cell this many looks
+    later (held looks not counted) tells its leader its hop is closed; the unit stops and the keeper re-plans."""
     search: SearchLimits = SearchLimits()
     """How far a placement search may go (its budget, ``long_way``, bridges, branching, the look-ahead)."""
 
@@ -68,6 +71,7 @@ class ReconfigurationTuning:
             ("rl_slack", 1),
             ("rl_extra", 0),
             ("max_backoff", 1),
+            ("closed_looks", 1),
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < least:

@@ -75,6 +75,9 @@ def test_render_draws_the_shape_before_and_after(capsys, tmp_path):
         ["--scenario", "move-one-step", "--sessions", "2"],
         ["--scenario", "move-one-step", "--transport", "zenoh", "--sessions", "0"],
         ["--scenario", "move-one-step", "--faults", "-1"],
+        ["--scenario", "move-one-step", "--fault-round", "5"],
+        ["--scenario", "move-one-step", "--faults", "1", "--fault-round", "0"],
+        ["--scenario", "move-one-step", "--faults", "1", "--fault-where", "nowhere"],
         ["--initial", "/no/such/file.json", "--target", "ltoc"],
     ],
 )
@@ -96,3 +99,25 @@ def test_a_stalled_run_exits_3_and_says_who_waits(capsys, monkeypatch):
     data = json.loads(out)
     assert code == 3 and data["deadlock"] and not data["success"]
     assert "no placement found" in err
+
+
+def test_a_target_faults_put_out_of_reach_exits_1_and_the_json_proves_it(capsys):
+    code, out, err = run(capsys, "reconfigure", "--scenario", "tower-to-row", "--faults", "3", "--kind", "connector", "--json")
+    data = json.loads(out)
+    assert code == 1 and err == "" and not data["success"] and not data["deadlock"]
+    assert data["target_reachable"] is False and data["replans"] == 1 and data["closed_links"]
+    assert data["replan_log"][0]["flow"] < data["replan_log"][0]["demand"]
+
+
+def test_the_json_always_says_target_reachable_and_replans(capsys):
+    code, out, _ = run(capsys, "reconfigure", "--scenario", "move-one-step", "--json")
+    data = json.loads(out)
+    assert code == 0 and data["target_reachable"] is True and data["replans"] == 0 and data["closed_links"] == []
+    assert data["fault_log"] == [] and data["replan_log"] == []
+
+
+def test_fault_round_and_fault_where_steer_the_faults(capsys):
+    argv = ["reconfigure", "--scenario", "tower-to-row", "--faults", "1", "--fault-where", "anywhere", "--json"]
+    code, out, _ = run(capsys, *argv, "--fault-round", "30")
+    data = json.loads(out)
+    assert code in (0, 1) and [f["appeared"] for f in data["fault_log"]] == [30]

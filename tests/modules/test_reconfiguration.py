@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -23,6 +24,7 @@ from catomnav.modules.reconfiguration import (
     box_cells,
     placements,
 )
+from catomnav.modules.reconfiguration.tuning import DEFAULT_TUNING
 from catomnav.planner import placement_search, reachability
 from catomnav.planner.maxflow import plan_two_stage
 from catomnav.planner.mm_graph import mm_neighbours
@@ -381,7 +383,9 @@ def test_a_unit_that_finds_no_placement_stops_the_run_with_a_report_not_a_hang(m
 
 def test_catoms_going_round_in_circles_stop_the_run_with_a_report_not_fifty_thousand_rounds():
     # three broken connectors close unit 0's way on tower-to-row: its Catoms step back and forth, none arriving
-    result = run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", faults=3, kind="connector"))
+    # (with the closed-hop rule out of the way: it ends this run as a proven unreachable target long before)
+    never = replace(DEFAULT_TUNING, closed_looks=10**6)
+    result = run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", faults=3, kind="connector", tuning=never))
     assert not result.success and result.deadlock and result.stall is not None
     assert result.stall.livelock and "none reaching its cell" in str(result.stall)
     assert result.time_steps < 2 * LIVELOCK_ROUNDS
