@@ -14,6 +14,8 @@ SCENARIOS = ("move-one-step", "tower-to-row", "ltoc1")
 def summary(result: ReconfigureResult) -> dict[str, Any]:
     return {
         "success": result.success,
+        "target_reachable": result.target_reachable,
+        "replans": len(result.replans),
         "units_moved": result.units_moved,
         "units": result.units,
         "catoms": result.catoms,

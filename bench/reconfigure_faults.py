@@ -3,7 +3,7 @@
 The bars: tower-to-row with the learned policy, 1-3 faults of each kind, seeds 0-2; ltoc1 with 2 dead
 modules and with 2 faulty cells (seed 0); ltoc with 3 faults appearing during the run, against the
 fault-free run. Each run prints its outcome (success, proven unreachable, stall or livelock), rounds,
-motions, messages and re-plans. Slow (ltoc twice, about 10 min on 2 cores beside other work): the
+motions, messages and re-plans. Slow (ltoc four times, about 15 min on 2 cores beside other work): the
 runs go two at a time (``.venv/bin/python bench/run.py reconfigure_faults``).
 """
 
@@ -20,7 +20,7 @@ from catomnav.sim.faults import FAULT_KINDS
 Job = tuple[str, str, int, str, int, int | None]  # scenario, method, faults, kind, seed, fault round (None: at the start)
 
 KEYS = ("scenario", "method", "faults", "kind", "seed", "fault_round")
-DURING_RUN = 40  # rounds: when the faults of the ltoc runs appear
+DURING_RUN = 100  # rounds: when the faults of the ltoc runs appear (units are on their way by then)
 
 
 def jobs() -> list[Job]:
@@ -28,7 +28,8 @@ def jobs() -> list[Job]:
         ("tower-to-row", "rl", k, kind, seed, None) for kind in FAULT_KINDS for k in (1, 2, 3) for seed in (0, 1, 2)
     ]
     ltoc1: list[Job] = [("ltoc1", "astar", 2, kind, 0, None) for kind in ("module", "cell")]
-    ltoc: list[Job] = [("ltoc", "astar", 0, "connector", 0, None), ("ltoc", "astar", 3, "module", 0, DURING_RUN)]
+    ltoc: list[Job] = [("ltoc", "astar", 0, "connector", 0, None)]
+    ltoc += [("ltoc", "astar", 3, kind, 0, DURING_RUN) for kind in FAULT_KINDS]
     return ltoc + ltoc1 + small
 
 

@@ -50,6 +50,8 @@ def run_all(jobs: list[Job]) -> dict[Job, dict[str, Any]]:
 
 def _row(label: str, result: dict[str, Any]) -> tuple[str, str, str]:
     done = "done" if result["success"] else f"{result['units_moved']}/{result['units']} units"
+    if not result["target_reachable"]:
+        done += ", proven unreachable"
     counts = f"{result['time_steps']:,} / {result['motions']:,} / {result['messages']:,}"
     return f"{label}: rounds / rotations / messages", counts, done
 

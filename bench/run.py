@@ -20,6 +20,7 @@ BENCHMARKS = [
     "compare",
     "reconfigure",
     "reconfigure_scenarios",
+    "reconfigure_faults",
     "scale",
 ]
 

@@ -38,8 +38,7 @@ import numpy as np
 
 from ..messaging import NO_LOSS, TRANSPORTS, WORLD_ID, CounterSnapshot, LossModel, result_messages
 from ..messaging.rounds import BARRIER_TIMEOUT_S, MemoryRounds, RoundDelivery, ZenohRounds
-from ..modules.reconfiguration import METHODS, ReconfigurationCatom, ReconfigurationSetup, ReconfigurationTuning
-from ..modules.reconfiguration.keeper import Replan
+from ..modules.reconfiguration import METHODS, ReconfigurationCatom, ReconfigurationSetup, ReconfigurationTuning, Replan
 from ..modules.reconfiguration.tuning import DEFAULT_TUNING
 from ..modules.runtime import VirtualClock
 from ..planner.maxflow import plan_two_stage

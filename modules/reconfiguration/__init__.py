@@ -9,12 +9,15 @@ per Catom (:mod:`.catom`, its event handlers):
   every MM (docs/planners.md §5, centralised): ``LightRequest`` in, ``LightGrant`` out,
   ``LightRelease`` when a unit has entirely left an MM. It admits a unit into an MM only once the
   plan's dependencies for entering it are met (units cross each MM in planning order, which
-  excludes deadlocks), and lets a source empty only if the rest of the structure stays connected;
+  excludes deadlocks), and lets a source empty only if the rest of the structure stays connected.
+  When a unit reports a hop closed by faults (``LinkClosed``) it plans the flow again without that
+  MM link (:class:`~.keeper.Replan`) and says whether the target is still within reach;
 * the **unit leader** (:mod:`.leader`: one Catom of each unit) walks its unit along its MM
   sequence, hop by hop. For each hop it finds, on the occupancy of the moment, which cells the
   unit's Catoms take and in which order (:mod:`catomnav.planner.placement_search`), tells each
   Catom its next cell (``Coordinate``, with a typed :class:`~.step.Step`) and hears when it got
-  there (``CoordinateBack``);
+  there (``CoordinateBack``); a Catom that cannot get past a fault tells it (``HopClosed``, after
+  ``closed_looks`` looks), and it stops the unit and tells the keeper the closed MM link;
 * every **unit Catom** walks the legs it is told (:mod:`.leg`), one rotation per round, with the
   learned policy (``rl``: its own local view from ``NeighbourQuery``, asked where it has a choice
   to make; A* takes over a leg the policy fails) or with A* (``astar``), inside the boxes of the
@@ -33,8 +36,8 @@ The design and the measurements behind each rule: docs/reconfiguration.md.
 """
 
 from .catom import ReconfigurationCatom
-from .keeper import LightKeeper
-from .leader import Action, Hop, LightCall, Order, UnitLeader
+from .keeper import LightKeeper, Replan
+from .leader import Action, ClosedLink, Hop, LightCall, Order, UnitLeader
 from .leg import Leg, LegWalker
 from .plan_setup import BOX, METHODS, ReconfigurationSetup, Sensing, Unit, box_cells, direction_name
 from .step import Placement, Segment, Step, borrowed, placements
@@ -44,6 +47,7 @@ __all__ = [
     "BOX",
     "METHODS",
     "Action",
+    "ClosedLink",
     "Hop",
     "Leg",
     "LegWalker",
@@ -54,6 +58,7 @@ __all__ = [
     "ReconfigurationCatom",
     "ReconfigurationSetup",
     "ReconfigurationTuning",
+    "Replan",
     "Segment",
     "Sensing",
     "Step",

@@ -134,3 +134,28 @@ def test_a_fault_round_must_lie_within_the_run():
         ReconfigureConfig(scenario="tower-to-row", faults=1, fault_where="nowhere")
     with pytest.raises(ValueError, match="closed_looks"):
         ReconfigurationTuning(closed_looks=0)
+
+
+def test_a_link_closed_not_from_the_unit_s_leader_or_for_no_hop_of_its_path_is_dropped_and_the_run_goes_on():
+    from catomnav.messaging import ClosedReason, LinkClosed
+
+    run = Reconfiguration(ReconfigureConfig(scenario="move-one-step", method="astar"))
+    forged = []
+
+    def forge(rounds: int, moved: int, units: int) -> None:
+        if forged:
+            return
+        keeper = next(c for c in run.catoms if c.keeper is not None)
+        leader = next(c for c in run.catoms if c.leader is not None)
+        other = next(c for c in run.catoms if c.leader is None and c is not keeper)
+        path = run.plan.moves[0].path
+        a, b = (run.scaffold.tiling.seed(m) for m in path[:2])
+        for sender, link in ((other, (a, b)), (leader, (b, a))):  # not unit 0's leader; not a hop of its path
+            msg = LinkClosed(0, *link, ClosedReason.NO_WAY, **sender.endpoint.envelope(keeper.node_id))
+            sender.endpoint.send(msg)
+            forged.append(msg)
+
+    result = run.run(progress=forge)
+    data = result.to_json()
+    assert len(forged) == 2 and data["messages"]["dropped"] == {"contradicts": 2}
+    assert result.success and data["target_reachable"] and data["replans"] == 0
