@@ -159,3 +159,16 @@ def test_a_link_closed_not_from_the_unit_s_leader_or_for_no_hop_of_its_path_is_d
     data = result.to_json()
     assert len(forged) == 2 and data["messages"]["dropped"] == {"contradicts": 2}
     assert result.success and data["target_reachable"] and data["replans"] == 0
+
+
+def test_a_closed_hop_gives_the_same_end_and_counts_over_zenoh_as_in_memory():
+    # a unit Catom (not its leader) finds the hop closed: HopClosed and LinkClosed both cross the transport
+    ends = {}
+    for transport in ("memory", "zenoh"):
+        config = ReconfigureConfig(scenario="tower-to-row", method="rl", faults=3, kind="module", seed=0, transport=transport)
+        data = run_reconfiguration(config).to_json()
+        messages = data["messages"]
+        ends[transport] = (data["time_steps"], data["motions"], messages["total"], messages["bytes"], data["replan_log"])
+        assert messages["by_kind"]["HopClosed"] == 1 and messages["by_kind"]["LinkClosed"] == 1
+        assert not data["target_reachable"] and data["stall"] is None
+    assert ends["memory"] == ends["zenoh"]
