@@ -21,6 +21,7 @@ BENCHMARKS = [
     "compare",
     "reconfigure",
     "reconfigure_scenarios",
+    "reconfigure_faults",
     "scale",
 ]
 
