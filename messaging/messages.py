@@ -363,3 +363,36 @@ class CoordinateBack(Message):
     KIND = 24
     TRAFFIC = Traffic.MODULE
     step: StepField
+
+
+MAX_ROUTE_ENTRIES = 4096  # (MM, cell, motions) entries of one route: a few cells per hop across a large scaffold
+RouteEntries = Annotated[
+    tuple[tuple[Cell, Cell, int], ...], wire.ListOf(wire.Struct(wire.CELL, wire.CELL, wire.U16), MAX_ROUTE_ENTRIES)
+]
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class HopClosed(Message):
+    """Hop-by-hop navigation: the mover tells the route planner that the hop from MM ``here`` into MM ``into``
+    is closed (no cell of ``into`` it tried could be reached) and asks for a route from ``here`` avoiding it."""
+
+    KIND = 27
+    TRAFFIC = Traffic.MODULE
+    seq: Seq
+    here: CellField  # MM coordinates, three small ints like a cell's
+    into: CellField
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class RouteUpdate(Message):
+    """The route planner's answer to ``HopClosed`` ``seq``: the new plan from MM ``origin`` as ``(mm, cell, motions)``
+    entries, consecutive entries of one MM being one hop's cells to try (its entry cell first, the goal alone on
+    the last hop); no entries: no route avoids the hops reported closed."""
+
+    KIND = 28
+    TRAFFIC = Traffic.MODULE
+    seq: Seq
+    origin: CellField
+    entries: RouteEntries

@@ -40,6 +40,12 @@ verdict on a motion it never asked for, a ``MotionDone`` naming another cell tha
 or one its body does not report yet (its contacts there were lost: the retry brings them again). A
 repeated answer it has already acted on is dropped as ``DUPLICATE``.
 
+Hop by hop (``route``, a :class:`~catomnav.modules.route_repair.RouteSetup` handed over before the
+run): the mover's navigator aims at the local goals of its plan, and a hop it finds closed is sent to
+the route planner's Catom as a ``HopClosed`` (again after ``reply_timeout``, ``query_attempts`` in
+all); the ``RouteUpdate`` that answers it is the plan it follows from there (none: it stops). The
+planner's Catom answers with its :class:`~catomnav.modules.route_repair.RoutePlanner`.
+
 Every Catom also relays gathers (``GatherRequest``/``GatherReply``, see ``gather_navigator``), and a
 Catom built with a ``pilot`` factory moves with that strategy instead of the navigator (the gather-graph
 A* baselines): the pilot takes over the world's answers to its motions from START to its STOP. A Catom
@@ -59,6 +65,7 @@ from ..messaging import (
     GatherReply,
     GatherRequest,
     Hello,
+    HopClosed,
     Message,
     MotionDeny,
     MotionDone,
@@ -68,10 +75,12 @@ from ..messaging import (
     NeighbourReply,
     NewcomerReport,
     Role,
+    RouteUpdate,
     RunCommand,
     RunControl,
     Transport,
 )
+from ..planner.mm_route import HopGraph
 from ..sim.lattice import N_DIRECTIONS, Cell, Grid, direction_to, neighbour
 from ..sim.local_view import LocalView, NeighbourReport
 from .gather_navigator import GatherRelay
@@ -79,6 +88,7 @@ from .navigator import Navigator, Policy
 from .query_budget import DEFAULT_LIMITS, QueryBudget, QueryLimits
 from .report_memory import ReportMemory
 from .retry import REPLY_TIMEOUT_S, Awaited, RetrySettings
+from .route_repair import RoutePlanner, RouteSetup, plan_of_entries
 
 Clock = Callable[[], float]
 
@@ -113,7 +123,9 @@ class Catom:
     it (start, motion done, denial) to the motion request. ``pilot`` (None: the learned navigator)
     makes the strategy of this Catom if it is told to move; ``remember_reports``, see the module docstring;
     ``query_limits`` bound the queries it answers (see ``query_budget``); ``retry`` (default:
-    ``RetrySettings(reply_timeout=reply_timeout)``): its timeouts and attempts.
+    ``RetrySettings(reply_timeout=reply_timeout)``): its timeouts and attempts. ``route``: the run's route
+    setup, if it has one (the mover follows its plan; the planner's Catom plays the route planner over
+    ``route_hops``, the hop graph of the structure as built).
     """
 
     def __init__(
@@ -127,8 +139,11 @@ class Catom:
         remember_reports: bool = True,
         query_limits: QueryLimits = DEFAULT_LIMITS,
         retry: RetrySettings | None = None,
+        route: RouteSetup | None = None,
+        route_hops: HopGraph | None = None,
     ) -> None:
         self.retry = retry or RetrySettings(reply_timeout=reply_timeout)
+        self.route = route
         self.policy = policy
         self.query_budget = QueryBudget(query_limits)
         self.memory = ReportMemory() if remember_reports else None
@@ -149,6 +164,7 @@ class Catom:
         self._seq = 0  # of queries and of motion requests
         self._requested: Cell | None = None
         self._motion_seq = 0  # of the last motion request
+        self._repair_seq = 0  # of the last HopClosed
         self._answered_seq = 0  # ... whose verdict was acted on
         self._moving = False  # told to move (a START with a goal came)
         self._view: LocalView | None = None
@@ -170,13 +186,22 @@ class Catom:
             MotionDone: self.on_motion_done,
             GatherRequest: self.relay.on_request,
             GatherReply: self.relay.on_reply,
+            HopClosed: self.on_hop_closed,
+            RouteUpdate: self.on_route_update,
         }
         self.endpoint = transport.endpoint(node_id, self.on_message)
+        self.route_planner = (
+            RoutePlanner(self.endpoint, route_hops, route)
+            if route is not None and route_hops is not None and node_id == route.planner
+            else None
+        )
+        self._repairs = 0  # hops reported closed
         r = self.retry
         self.hello = Awaited(self.endpoint, clock, r.hello_timeout, r.hello_attempts)
         self.queries = Awaited(self.endpoint, clock, r.reply_timeout, r.query_attempts)
         self.motion = Awaited(self.endpoint, clock, r.motion_timeout, r.motion_attempts)
         self.stopping = Awaited(self.endpoint, clock, r.stop_timeout, r.stop_attempts)
+        self.repair = Awaited(self.endpoint, clock, r.reply_timeout, r.query_attempts)
 
     @property
     def node_id(self) -> int:
@@ -192,7 +217,9 @@ class Catom:
         """Waiting for any answer it would send again: replies, a gather's answers, or the verdict on its motion."""
         if self.shut_down:
             return False
-        return self.waiting or self.relay.waiting or (self.motion.active and self.navigator is not None)
+        return (
+            self.waiting or self.relay.waiting or ((self.motion.active or self.repair.active) and self.navigator is not None)
+        )
 
     def _send(self, msg: Message) -> None:
         self.endpoint.send(msg)
@@ -240,6 +267,8 @@ class Catom:
         if self._querying and self.queries.on_tick(now) is False:
             self._awaiting.clear()  # taken as silent
             self._maybe_decide()
+        if self.repair.on_tick(now) is False and self.navigator is not None:
+            self._stop()  # the route planner never answered
 
     # --- every Catom -----------------------------------------------------------------------
     def on_neighbour_changed(self, msg: NeighbourChanged) -> None:
@@ -303,7 +332,14 @@ class Catom:
                 self._handlers.update({MotionDeny: self.pilot.on_motion_deny, MotionDone: self.pilot.on_motion_done})
                 self.pilot.start()
             elif msg.goal is not None:
-                self.navigator = Navigator(self.policy, self.cell, msg.goal, msg.max_steps)
+                route = self.route
+                plan = (
+                    route.plan if route is not None and route.mover == self.node_id and route.plan.goal == msg.goal else None
+                )
+                settings = None if route is None else route.settings
+                self.navigator = Navigator(
+                    self.policy, self.cell, msg.goal, msg.max_steps, route=plan, route_settings=settings
+                )
                 self._next_decision()
 
     # --- the mobile Catom ------------------------------------------------------------------
@@ -406,6 +442,8 @@ class Catom:
     def _decide(self, view: LocalView) -> None:
         assert self.navigator is not None
         motion = self.navigator.decide(view)
+        if motion is None and self.navigator.closed is not None and self._report_closed(self.navigator.closed):
+            return
         if motion is None:
             self._stop()
             return
@@ -446,6 +484,46 @@ class Catom:
         self._view = None  # its NeighbourChanged came first and gave the new contacts
         self.navigator.moved(msg.cell)
         self._next_decision()
+
+    # --- hop by hop: the route repair ----------------------------------------------------
+    def _report_closed(self, link: tuple[Cell, Cell]) -> bool:
+        """Ask the route planner for a route avoiding ``link``; False if it may not (no planner, repairs used up)."""
+        route = self.route
+        if route is None or self._repairs >= route.settings.repairs:
+            return False
+        self._repairs += 1
+        self._seq += 1
+        self._repair_seq = self._seq
+        self.repair.send([HopClosed(self._seq, *link, **self.endpoint.envelope(route.planner))])
+        return True
+
+    def on_route_update(self, msg: RouteUpdate) -> None:
+        nav, route = self.navigator, self.route
+        if nav is None or route is None or msg.sender != route.planner or not self.repair.active:
+            self.drop(DropReason.DUPLICATE if route is not None and msg.sender == route.planner else DropReason.CONTRADICTS)
+            return
+        if msg.seq != self._repair_seq:
+            self.drop(DropReason.DUPLICATE if msg.seq < self._repair_seq else DropReason.CONTRADICTS)
+            return
+        try:
+            plan = plan_of_entries(msg.origin, msg.entries, route.plan.first_seed) if msg.entries else None
+        except ValueError:
+            plan = None
+        if msg.entries and (plan is None or plan.goal != nav.goal):
+            self.drop(DropReason.CONTRADICTS)  # no plan, or a plan to somewhere else
+            return
+        self.repair.answered()
+        if plan is None:
+            self._stop()  # no route is left
+            return
+        nav.follow(plan)
+        self._next_decision()
+
+    def on_hop_closed(self, msg: HopClosed) -> None:
+        if self.route_planner is None:
+            self.drop(DropReason.CONTRADICTS)  # it plans no route
+            return
+        self.route_planner.on_hop_closed(msg, self.drop)
 
     def send_stop(self) -> None:
         """Tell the world it stopped (again after ``stop_timeout``, until SHUTDOWN comes)."""

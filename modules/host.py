@@ -74,6 +74,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ..policies.numpy_policy import load_policy
     from .gather_navigator import GATHER_REPLIES, GATHER_TIMEOUT_S, METHODS, OracleWorld, PilotSettings, pilot_factory
     from .retry import add_retry_arguments, retry_from_arguments
+    from .route_repair import RouteSetup
     from .runtime import parse_ids, serve
 
     parser = argparse.ArgumentParser(prog="python -m catomnav.modules.host", description=__doc__)
@@ -96,6 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--gather-replies", choices=GATHER_REPLIES, default="aggregated", help="how a gather's records travel back"
     )
     parser.add_argument("--oracle", type=Path, help="the oracle's world (JSON of OracleWorld), for --method oracle")
+    parser.add_argument("--route", type=Path, help="the run's route setup (JSON: scenario and RouteSetup), for --route mm")
     args = parser.parse_args(argv)
     try:
         credentials = read_credentials(sys.stdin.fileno())
@@ -105,6 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     policy = load_policy(args.policy)
     settings = PilotSettings(args.method, args.gather_radius, args.repair_radius, args.gather_timeout, args.gather_replies)
     oracle = OracleWorld.from_json(json.loads(args.oracle.read_text())) if args.oracle else None
+    route = json.loads(args.route.read_text()) if args.route else None
     code, report = serve(
         args.connect,
         args.run,
@@ -117,6 +120,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         pilot_factory(settings, oracle),
         credentials,
         LossModel(args.loss, args.world_loss, args.loss_seed),
+        RouteSetup.from_json(route["setup"]) if route else None,
+        route["scenario"] if route else None,
     )
     if report is not None:
         print(json.dumps(report), flush=True)

@@ -5,6 +5,13 @@ believed motions of a :class:`~catomnav.sim.local_view.LocalView` built like ``v
 turned into choices and an observation by the same :class:`~catomnav.sim.observation.Observer`
 over the same :class:`~catomnav.sim.navigation_memory.NavigationMemory`. No messaging here: the
 firmware builds the view from its neighbours' replies and carries the decision out.
+
+With a route (a :class:`~catomnav.planner.route_plan.RouteProgress` over the plan handed over before
+the run) the question is put towards the current local goal instead of the goal, and the local goal
+moves on as the evaluation's ``run_episode`` moves it: when the Catom's own cell is in a later hop's
+MM. A local goal not reached within its patience (:class:`~catomnav.modules.route_repair.RouteSettings`)
+gives way to the hop's next cell; when the hop has none left, the navigator says which hop is closed
+(:attr:`Navigator.closed`) and waits for a new plan (:meth:`Navigator.follow`).
 """
 
 from __future__ import annotations
@@ -14,11 +21,13 @@ from typing import Protocol
 
 import numpy as np
 
+from ..planner.route_plan import Link, RoutePlan, RouteProgress
 from ..sim.lattice import Cell
 from ..sim.local_view import BelievedMotion, LocalView
 from ..sim.motion_rules import DEFAULT_RULE, motion_rules
 from ..sim.navigation_memory import NavigationMemory
 from ..sim.observation import ObservationLayout, Observer
+from .route_repair import RouteSettings
 
 
 class Policy(Protocol):
@@ -40,26 +49,36 @@ class Navigator:
         max_steps: int,
         rule: str = DEFAULT_RULE,
         allowed: Collection[Cell] | None = None,
+        route: RoutePlan | None = None,
+        route_settings: RouteSettings | None = None,
     ) -> None:
         self.policy = policy
         self.allowed = allowed  # None: anywhere; else only motions into these cells are offered
         self.observer = Observer(policy.layout.name)
         self.rules = motion_rules(rule)
-        self.memory = NavigationMemory(start, goal)
+        self.goal = goal
+        self.route = None if route is None else RouteProgress(route)
+        self.route_settings = route_settings or RouteSettings()
+        self.memory = NavigationMemory(start, goal if self.route is None else self.route.local_goal)
         self.max_steps = max_steps
+        self.closed: Link | None = None  # the hop found closed, while it waits for a new plan
+        self._aimed_at = 0  # memory.steps when the current local goal was set
 
     @property
     def outcome(self) -> str | None:
         """Why the episode is over (``goal``, ``step-limit``), or None while it goes on."""
         memory = self.memory
-        if memory.cell == memory.goal:
+        if memory.cell == self.goal:
             return "goal"
         if self.max_steps and memory.steps >= self.max_steps:
             return "step-limit"
         return None
 
     def decide(self, view: LocalView) -> BelievedMotion | None:
-        """The motion the policy picks in ``view`` (of the Catom's current cell), or None when no choice is left."""
+        """The motion the policy picks in ``view`` (of the Catom's current cell), or None when no choice is left
+        or the hop is closed (then :attr:`closed` names it)."""
+        if self.route is not None and not self._patient():
+            return None
         believed = view.believed_motions(self.rules)
         if self.allowed is not None:
             believed = [m for m in believed if m.target in self.allowed]
@@ -69,8 +88,33 @@ class Navigator:
         target = choices.targets[self.policy.act(obs, choices.mask)]
         return next(m for m in believed if m.target == target)
 
+    def _patient(self) -> bool:
+        """Whether the current local goal is still worth aiming at; moves on to the hop's next cell if not."""
+        route = self.route
+        assert route is not None
+        while self.memory.steps - self._aimed_at >= self.route_settings.patience(route.current):
+            if not route.try_another():
+                self.closed = route.link
+                return False
+            self._aim()
+        return True
+
+    def _aim(self) -> None:
+        assert self.route is not None
+        self.memory.goal = self.route.local_goal
+        self._aimed_at = self.memory.steps
+
+    def follow(self, plan: RoutePlan) -> None:
+        """Follow a new plan (the route planner's repair) from its first hop."""
+        assert self.route is not None
+        self.route.replace(plan)
+        self.closed = None
+        self._aim()
+
     def moved(self, cell: Cell) -> None:
         self.memory.moved(cell)
+        if self.route is not None and self.route.advance(cell):
+            self._aim()
 
     def refused(self, target: Cell) -> None:
         self.memory.refused(target)

@@ -28,6 +28,7 @@ from ..messaging import NO_LOSS, WORLD_ID, LossModel, MemoryTransport, Transport
 from .firmware import Catom, Clock, PilotFactory
 from .navigator import Policy
 from .retry import REPLY_TIMEOUT_S, RetrySettings
+from .route_repair import RouteSetup, hop_graph_of
 
 if TYPE_CHECKING:
     from ..messaging.admission import Credentials
@@ -42,6 +43,8 @@ class Host:
     """The Catoms ``ids`` of this process on ``transport``, all holding ``policy`` (and ``pilot``, see ``Catom``).
 
     ``retry`` (default: ``RetrySettings(reply_timeout=reply_timeout)``): the Catoms' timeouts and attempts.
+    ``route``: the run's route setup (the route planner's Catom, if hosted here, builds the hop graph of
+    ``route_scenario`` as built).
     """
 
     def __init__(
@@ -53,10 +56,16 @@ class Host:
         reply_timeout: float = REPLY_TIMEOUT_S,
         pilot: PilotFactory | None = None,
         retry: RetrySettings | None = None,
+        route: RouteSetup | None = None,
+        route_scenario: str | None = None,
     ) -> None:
         self.transport = transport
         self.retry = retry or RetrySettings(reply_timeout=reply_timeout)
-        self.catoms = [Catom(transport, node, policy, clock, pilot=pilot, retry=self.retry) for node in sorted(ids)]
+        ids = sorted(ids)
+        hops = hop_graph_of(route_scenario) if route is not None and route_scenario and route.planner in ids else None
+        self.catoms = [
+            Catom(transport, node, policy, clock, pilot=pilot, retry=self.retry, route=route, route_hops=hops) for node in ids
+        ]
         self._up = list(self.catoms)  # the Catoms not yet known to be shut down, pruned now and then
         self._gone_since_pruned = 0
 
@@ -153,12 +162,15 @@ def serve(
     pilot: PilotFactory | None = None,
     credentials: Credentials | None = None,
     loss: LossModel = NO_LOSS,
+    route: RouteSetup | None = None,
+    route_scenario: str | None = None,
 ) -> tuple[int, dict[str, Any] | None]:
     """Host ``ids`` on a Zenoh session to the hub ``connect`` until shut down; returns (exit code, report).
 
     ``credentials`` log in to a closed hub; ``lease_ms`` is the session's lease; ``startup_timeout``
     bounds both the wait for the hub to admit this session and the wait for the whole run to be up;
-    ``loss`` is the run's loss model (the same in every process, so the same messages are lost).
+    ``loss`` is the run's loss model (the same in every process, so the same messages are lost);
+    ``route``/``route_scenario``: the run's route setup (see ``Host``).
     The world going away ends it, unless the world's token comes back within two leases (a token
     is lost for a moment when a session has to reconnect).
     """
@@ -167,7 +179,9 @@ def serve(
     with ZenohTransport(
         run, connect=connect, lease_ms=lease_ms, credentials=credentials, connect_timeout=startup_timeout, loss=loss
     ) as transport:
-        host = Host(transport, ids, policy, time.monotonic, pilot=pilot, retry=retry)
+        host = Host(
+            transport, ids, policy, time.monotonic, pilot=pilot, retry=retry, route=route, route_scenario=route_scenario
+        )
         if not transport.wait_settled({WORLD_ID, *expect, *ids}, startup_timeout):
             return EXIT_RUNTIME, None
         host.startup()

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import heapq
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -79,10 +79,11 @@ class HopGraph:
             raise NoRouteError("cell {},{},{} is reached from no meta-module a lone Catom can hop to".format(*cell))
         return min(near)[1]
 
-    def route(self, start: MMCoord, goal: MMCoord) -> list[MMCoord]:
+    def route(self, start: MMCoord, goal: MMCoord, closed: Collection[tuple[MMCoord, MMCoord]] = ()) -> list[MMCoord]:
         """The MMs from ``start`` to ``goal`` (both included) on the fewest motions, then the fewest hops.
 
-        Dijkstra on (motions, hops, MM coordinates), so equal routes are always broken the same way.
+        Dijkstra on (motions, hops, MM coordinates), so equal routes are always broken the same way;
+        the ``closed`` hops (a route repair's: reported closed by a fault) are not taken.
         """
         if start not in self.hops or goal not in self.hops:
             raise NoRouteError(f"meta-module {start if start not in self.hops else goal} has no hop a lone Catom can make")
@@ -96,6 +97,8 @@ class HopGraph:
             if (motions, count) > best[mm]:
                 continue
             for nxt, length in self.hops[mm].items():
+                if (mm, nxt) in closed:
+                    continue
                 cost = (motions + length, count + 1)
                 if nxt not in best or cost < best[nxt]:
                     best[nxt] = cost
@@ -108,9 +111,9 @@ class HopGraph:
             path.append(previous[path[-1]])
         return path[::-1]
 
-    def local_goals(self, start: Cell, goal: Cell) -> list[Cell]:
+    def local_goals(self, start: Cell, goal: Cell, closed: Collection[tuple[MMCoord, MMCoord]] = ()) -> list[Cell]:
         """The Catom's plan from ``start`` to ``goal``: the entry cells of the route's MMs after the first, then ``goal``."""
-        mms = self.route(self.mm_of(start), self.mm_of(goal))
+        mms = self.route(self.mm_of(start), self.mm_of(goal), closed)
         return [self.entry(mm) for mm in mms[1:-1]] + [goal]
 
     def __call__(self, start: Cell, goal: Cell) -> list[Cell]:

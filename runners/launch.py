@@ -43,7 +43,9 @@ from ..messaging import CounterSnapshot, MemoryTransport, MessageCounter, Transp
 from ..modules.firmware import PilotFactory
 from ..modules.gather_navigator import OracleWorld, pilot_factory
 from ..modules.host import PARENT_ENV
+from ..modules.route_repair import RouteSetup, hop_graph_of
 from ..modules.runtime import Host, VirtualClock, format_ids, settle
+from ..planner.route_plan import plan_route
 from ..policies.numpy_policy import DEFAULT_POLICY, NumpyPolicy, load_policy
 from ..sim.faults import DeadModule
 from ..sim.world_authority import WorldAuthority
@@ -95,16 +97,20 @@ class Launcher:
         self.startup_s = 0.0  # until every Catom said Hello
         self.run_s = 0.0
         self.rounds: int | None = None
+        self.route: RouteSetup | None = None
 
     def prepare(self) -> None:
-        """Load the policy and draw the episode: bad input fails here (``ValueError``s), before anything starts."""
+        """Load the policy, draw the episode and plan its route: bad input fails here (``ValueError``s), before
+        anything starts."""
         if self.policy is None:
             self.policy = load_policy(self.config.policy)
         if self.episode is None:
             self.episode = draw_episode(self.config)
+        if self.config.route == "mm" and self.route is None:
+            self.route = route_setup(self.episode, self.config)
 
     def run(self) -> LaunchResult:
-        if self.policy is None or self.episode is None:
+        if self.policy is None or self.episode is None or (self.config.route == "mm" and self.route is None):
             self.prepare()
         config, policy, episode = self.config, self.policy, self.episode
         assert policy is not None and episode is not None
@@ -145,6 +151,8 @@ class Launcher:
             rounds=self.rounds,
             loss=config.loss.module,
             world_loss=config.loss.world,
+            route=config.route,
+            hops=None if self.route is None else len(self.route.plan.hops),
         )
 
     def _authority(self, transport: Transport, episode: Episode) -> WorldAuthority:
@@ -166,7 +174,10 @@ class Launcher:
         clock = VirtualClock()
         began = time.perf_counter()
         pilot: PilotFactory | None = pilot_factory(config.pilot, self._oracle(episode))
-        host = Host(transport, authority.live, policy, clock, pilot=pilot, retry=config.retry)
+        host = Host(
+            transport, authority.live, policy, clock, pilot=pilot, retry=config.retry, route=self.route,
+            route_scenario=episode.scenario.name,
+        )  # fmt: skip
         host.startup()
         settle(transport, host, clock, until=lambda: authority.ready == authority.live)
         self.startup_s = time.perf_counter() - began
@@ -208,6 +219,9 @@ class Launcher:
             oracle = self._oracle(episode)
             if oracle is not None:
                 (workdir / "oracle.json").write_text(json.dumps(oracle.to_json()))
+            if self.route is not None:
+                route = {"scenario": episode.scenario.name, "setup": self.route.to_json()}
+                (workdir / "route.json").write_text(json.dumps(route))
             stack.callback(reap, self.children)
             began = time.perf_counter()
             self._start_up(transport, authority, hub.locator, admission, groups, workdir)
@@ -309,6 +323,8 @@ class Launcher:
         ]  # fmt: skip
         if (workdir / "oracle.json").is_file():
             args += ["--oracle", str(workdir / "oracle.json")]
+        if (workdir / "route.json").is_file():
+            args += ["--route", str(workdir / "route.json")]
         out, err = workdir / f"{k}.out", workdir / f"{k}.err"
         env = os.environ | {PARENT_ENV: str(os.getpid())}
         with out.open("wb") as stdout, err.open("wb") as stderr, signals_deferred():
@@ -370,3 +386,18 @@ class Launcher:
         if authority.finished:
             return False
         return any(authority.mover in c.ids and c.proc.poll() is not None for c in self.children)
+
+
+def route_setup(episode: Episode, config: LaunchConfig) -> RouteSetup:
+    """The plan of a ``--route mm`` run: the planner's route from the episode's start to its goal on the hop graph
+    of the structure as built, and the route planner's Catom (the live one of lowest id but the mover).
+
+    Raises ``ValueError`` (bad input) when the scenario has no meta-modules or no route joins start and goal.
+    """
+    scenario = episode.scenario
+    hops = hop_graph_of(scenario.name)
+    assert episode.start is not None
+    plan = plan_route(hops, episode.start, episode.goal, alternatives=config.route_settings.alternatives)
+    dead = {f.module for f in episode.faults if isinstance(f, DeadModule)}
+    planner = min(m for m in episode.world().ids if m != scenario.mover and m not in dead)
+    return RouteSetup(scenario.mover, planner, plan, config.route_settings)

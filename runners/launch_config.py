@@ -7,6 +7,8 @@ from dataclasses import dataclass
 from ..messaging import NO_LOSS, TRANSPORTS, LossModel
 from ..modules.gather_navigator import PilotSettings
 from ..modules.retry import RetrySettings
+from ..modules.route_repair import RouteSettings
+from ..planner.route_plan import ROUTES
 from ..policies.numpy_policy import DEFAULT_POLICY
 from ..sim.lattice import Cell
 
@@ -16,7 +18,9 @@ class LaunchConfig:
     """What to run; ``processes`` None means one process per Catom (Zenoh only).
 
     ``mid_episode`` is the probability that a drawn fault appears on the way rather than at the start;
-    ``loss`` the messages lost on purpose, ``retry`` the firmware's timeouts and attempts.
+    ``loss`` the messages lost on purpose, ``retry`` the firmware's timeouts and attempts; ``route``
+    ``mm`` hands the mover the planner's meta-module route as its plan (``route_settings``: how it gives
+    up on a hop), ``direct`` sends it towards the goal alone.
     """
 
     scenario: str = "paper-3mm"
@@ -34,6 +38,8 @@ class LaunchConfig:
     pilot: PilotSettings = PilotSettings()
     loss: LossModel = NO_LOSS
     retry: RetrySettings = RetrySettings()
+    route: str = "direct"
+    route_settings: RouteSettings = RouteSettings()
 
     def __post_init__(self) -> None:
         if self.transport not in TRANSPORTS:
@@ -44,5 +50,7 @@ class LaunchConfig:
             raise ValueError("faults must be >= 0")
         if self.max_steps < 1:
             raise ValueError("max_steps must be at least 1")
+        if self.route not in ROUTES:
+            raise ValueError(f"route must be one of {', '.join(ROUTES)}, got {self.route!r}")
         if not 0.0 <= self.mid_episode <= 1.0:
             raise ValueError("the probability of a fault appearing mid-episode must be in 0..1")

@@ -35,6 +35,8 @@ class LaunchResult:
     rounds: int | None = None  # message rounds from START to the end of the run (in memory only)
     loss: float = 0.0  # share of module-to-module messages lost on purpose
     world_loss: float = 0.0  # share of world messages lost on purpose
+    route: str = "direct"  # how the mover was guided: towards the goal, or hop by hop along an MM route
+    hops: int | None = None  # hops of the route planned before the run (None: direct)
 
     @property
     def motions(self) -> int:
@@ -57,6 +59,8 @@ class LaunchResult:
             "rounds": self.rounds,
             "loss": self.loss,
             "world_loss": self.world_loss,
+            "route": self.route,
+            "hops": self.hops,
             "goal": list(self.goal),
             "reason": self.reason,
             "steps": self.steps,

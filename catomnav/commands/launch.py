@@ -30,6 +30,7 @@ from ..console import stderr as err_console
 from ..console import stdout as out_console
 from ..messaging import TRANSPORTS, LossModel
 from ..modules.gather_navigator import METHODS, PilotSettings
+from ..planner.route_plan import ROUTES
 from ..policies.numpy_policy import PolicyFileError
 from ..runners.launch import Launcher, LaunchError
 from ..runners.launch_config import LaunchConfig
@@ -78,6 +79,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="rl",
         help="the mobile Catom's strategy: the learned policy (default), or a baseline of `catomnav compare`",
     )
+    p.add_argument(
+        "--route",
+        choices=ROUTES,
+        default="direct",
+        help="direct: towards the goal (default); mm: hop by hop along the planner's meta-module route, handed to the"
+        " mobile Catom before the run (scaffolds only)",
+    )
     p.add_argument("--seed", type=seed, default=0, help="seed of the goal, fault and loss draws (default: 0)")
     p.add_argument("--max-steps", type=max_steps, default=50, help="motion attempts allowed (default: 50)")
     p.add_argument("--timeout", type=seconds, default=120.0, metavar="S", help="seconds allowed for the run (default: 120)")
@@ -105,6 +113,7 @@ def config_of(args: argparse.Namespace) -> LaunchConfig:
             timeout=args.timeout,
             pilot=PilotSettings(args.method),
             loss=LossModel(args.loss, args.world_loss, args.seed),
+            route=args.route,
         )
 
 
@@ -139,6 +148,7 @@ def print_table(result: LaunchResult) -> None:
     rows = [
         ("scenario", result.scenario),
         ("method", result.method),
+        ("route", result.route if result.hops is None else f"{result.route}, {result.hops} hop(s) planned"),
         ("transport", f"{result.transport}, {result.processes} process(es)"),
         ("goal", cell_key(result.goal)),
         ("success", f"{result.success} ({result.reason})"),

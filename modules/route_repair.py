@@ -1,0 +1,153 @@
+"""Hop-by-hop navigation in the firmware: the plan handed over before the run, and the route planner's role.
+
+With ``--route mm`` the launcher hands the mobile Catom its :class:`~catomnav.planner.route_plan.RoutePlan`
+before the run (as the reconfiguration hands its roles the max-flow plan), and one static Catom, the
+route planner (the live Catom of lowest id other than the mover), holds the planner's model of the
+structure: the :class:`~catomnav.planner.mm_route.HopGraph` of the scaffold as built, without its
+faults, which nobody knows. When a fault closes a hop (every cell of the next MM it tried failed,
+see :class:`RouteSettings`), the mover sends the planner a ``HopClosed``; the planner adds that
+link to the ones it knows closed and answers with a ``RouteUpdate``: a plan from the MM the mover is
+in avoiding all of them, or none when no route is left. Both are counted module-to-module
+messages (one each: the relaying through the structure between the two is not modelled, as for
+the traffic lights' messages). A repeated ``HopClosed`` (its answer was lost) gets the same answer again.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from ..messaging import DropReason, HopClosed, RouteUpdate
+from ..planner.mm_route import HopGraph, NoRouteError
+from ..planner.route_plan import Hop, Link, RoutePlan, plan_route
+from ..sim.motion_graph import MotionGraph
+from ..sim.scaffold import MMCoord
+from ..sim.scenarios import get_scenario
+
+if TYPE_CHECKING:
+    from ..messaging import Endpoint
+
+
+@dataclass(frozen=True)
+class RouteSettings:
+    """How hop by hop navigation gives up on a local goal, and what the plan offers instead.
+
+    A local goal not reached within ``patience_slack + patience_per_motion * m`` motion attempts
+    (``m``: the hop's planned motions) counts as closed: the mover aims at the hop's next cell, of
+    which the planner gives up to ``alternatives`` besides the entry cell; once they are all tried
+    it reports the hop closed to the route planner (``repairs`` times at most in one run).
+    """
+
+    alternatives: int = 2
+    patience_slack: int = 8  # motion attempts
+    patience_per_motion: float = 3.0  # motion attempts per planned motion of the hop
+    repairs: int = 8
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.alternatives <= 16:
+            raise ValueError(f"route alternatives must be in 0..16, got {self.alternatives}")
+        if not 1 <= self.patience_slack <= 1000:
+            raise ValueError(f"route patience slack must be in 1..1000 motion attempts, got {self.patience_slack}")
+        if not 0.0 <= self.patience_per_motion <= 100.0:
+            raise ValueError(f"route patience per motion must be in 0..100 attempts, got {self.patience_per_motion}")
+        if not 0 <= self.repairs <= 1000:
+            raise ValueError(f"route repairs must be in 0..1000, got {self.repairs}")
+
+    def patience(self, hop: Hop) -> int:
+        """Motion attempts allowed towards one local goal of ``hop``."""
+        return self.patience_slack + int(self.patience_per_motion * hop.motions)
+
+
+@dataclass(frozen=True)
+class RouteSetup:
+    """What a run with a route hands the Catoms before it starts: who moves, who plans, the mover's plan."""
+
+    mover: int
+    planner: int
+    plan: RoutePlan
+    settings: RouteSettings = RouteSettings()
+
+    def to_json(self) -> dict[str, Any]:
+        s = self.settings
+        return {
+            "mover": self.mover,
+            "planner": self.planner,
+            "plan": self.plan.to_json(),
+            "settings": [s.alternatives, s.patience_slack, s.patience_per_motion, s.repairs],
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> RouteSetup:
+        a, slack, per_motion, repairs = data["settings"]
+        return cls(
+            int(data["mover"]),
+            int(data["planner"]),
+            RoutePlan.from_json(data["plan"]),
+            RouteSettings(a, slack, per_motion, repairs),
+        )
+
+
+def plan_entries(plan: RoutePlan) -> tuple[tuple[MMCoord, MMCoord, int], ...]:
+    """A plan's hops as ``RouteUpdate`` entries: one ``(mm, cell, motions)`` per cell to try."""
+    return tuple((hop.mm, cell, hop.motions) for hop in plan.hops for cell in hop.cells)
+
+
+def plan_of_entries(origin: MMCoord, entries: tuple[tuple[MMCoord, MMCoord, int], ...], first_seed: MMCoord) -> RoutePlan:
+    """The inverse of :func:`plan_entries` (``ValueError`` if the entries make no plan)."""
+    hops: list[Hop] = []
+    for mm, cell, motions in entries:
+        if hops and hops[-1].mm == mm:
+            hops[-1] = Hop(mm, (*hops[-1].cells, cell), hops[-1].motions)
+        else:
+            hops.append(Hop(mm, (cell,), motions))
+    return RoutePlan(origin, tuple(hops), first_seed)
+
+
+@dataclass
+class RoutePlanner:
+    """The route planner's role on its Catom: the hop graph as built, the mover's goal, the hops reported closed."""
+
+    endpoint: Endpoint
+    hops: HopGraph
+    setup: RouteSetup
+    closed: set[Link] = field(default_factory=set)
+    answered: dict[int, RouteUpdate] = field(default_factory=dict)  # by HopClosed seq, to answer a repeat alike
+
+    def on_hop_closed(self, msg: HopClosed, drop: Any) -> None:
+        """Answer the mover with a route from ``msg.here`` avoiding every hop reported closed."""
+        if msg.sender != self.setup.mover:
+            drop(DropReason.CONTRADICTS)  # only the mover follows a plan of this planner
+            return
+        again = self.answered.get(msg.seq)
+        if again is not None:
+            drop(DropReason.DUPLICATE)
+            self.endpoint.send(again)
+            return
+        if msg.here not in self.hops.hops or msg.into not in self.hops.hops.get(msg.here, {}):
+            drop(DropReason.CONTRADICTS)  # no such hop in the plan's model
+            return
+        self.closed.add((msg.here, msg.into))
+        try:
+            plan = plan_route(
+                self.hops,
+                self.hops.entry(msg.here),
+                self.setup.plan.goal,
+                closed=self.closed,
+                alternatives=self.setup.settings.alternatives,
+            )
+            entries = plan_entries(plan)
+        except NoRouteError:
+            entries = ()
+        reply = RouteUpdate(msg.seq, msg.here, entries, **self.endpoint.envelope(msg.sender))
+        self.answered[msg.seq] = reply
+        self.endpoint.send(reply)
+
+
+@functools.cache
+def hop_graph_of(scenario: str) -> HopGraph:
+    """The hop graph of a built-in scenario's scaffold as built (no faults), for its mover: the route planner's model."""
+    built = get_scenario(scenario)
+    if built.scaffold is None:
+        raise ValueError(f"--route mm needs a scenario made of meta-modules; {scenario} has none")
+    return HopGraph.build(built.scaffold, MotionGraph(built.world(), built.mover))
