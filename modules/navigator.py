@@ -9,7 +9,7 @@ firmware builds the view from its neighbours' replies and carries the decision o
 With a route (a :class:`~catomnav.planner.route_plan.RouteProgress` over the plan handed over before
 the run) the question is put towards the current local goal instead of the goal, and the local goal
 moves on as the evaluation's ``run_episode`` moves it: when the Catom's own cell is in a later hop's
-MM. A local goal not reached within its patience (:class:`~catomnav.modules.route_repair.RouteSettings`)
+MM. A local goal not reached within its patience (:class:`~catomnav.planner.route_plan.RouteSettings`)
 gives way to the hop's next cell; when the hop has none left, the navigator says which hop is closed
 (:attr:`Navigator.closed`) and waits for a new plan (:meth:`Navigator.follow`).
 """
@@ -21,13 +21,12 @@ from typing import Protocol
 
 import numpy as np
 
-from ..planner.route_plan import Link, RoutePlan, RouteProgress
+from ..planner.route_plan import Link, RoutePlan, RouteProgress, RouteSettings
 from ..sim.lattice import Cell
 from ..sim.local_view import BelievedMotion, LocalView
 from ..sim.motion_rules import DEFAULT_RULE, motion_rules
 from ..sim.navigation_memory import NavigationMemory
 from ..sim.observation import ObservationLayout, Observer
-from .route_repair import RouteSettings
 
 
 class Policy(Protocol):
@@ -57,12 +56,9 @@ class Navigator:
         self.observer = Observer(policy.layout.name)
         self.rules = motion_rules(rule)
         self.goal = goal
-        self.route = None if route is None else RouteProgress(route)
-        self.route_settings = route_settings or RouteSettings()
+        self.route = None if route is None else RouteProgress(route, route_settings)
         self.memory = NavigationMemory(start, goal if self.route is None else self.route.local_goal)
         self.max_steps = max_steps
-        self.closed: Link | None = None  # the hop found closed, while it waits for a new plan
-        self._aimed_at = 0  # memory.steps when the current local goal was set
 
     @property
     def outcome(self) -> str | None:
@@ -77,8 +73,10 @@ class Navigator:
     def decide(self, view: LocalView) -> BelievedMotion | None:
         """The motion the policy picks in ``view`` (of the Catom's current cell), or None when no choice is left
         or the hop is closed (then :attr:`closed` names it)."""
-        if self.route is not None and not self._patient():
-            return None
+        if self.route is not None:
+            if not self.route.patient(self.memory.steps):
+                return None
+            self.memory.goal = self.route.local_goal
         believed = view.believed_motions(self.rules)
         if self.allowed is not None:
             believed = [m for m in believed if m.target in self.allowed]
@@ -88,33 +86,21 @@ class Navigator:
         target = choices.targets[self.policy.act(obs, choices.mask)]
         return next(m for m in believed if m.target == target)
 
-    def _patient(self) -> bool:
-        """Whether the current local goal is still worth aiming at; moves on to the hop's next cell if not."""
-        route = self.route
-        assert route is not None
-        while self.memory.steps - self._aimed_at >= self.route_settings.patience(route.current):
-            if not route.try_another():
-                self.closed = route.link
-                return False
-            self._aim()
-        return True
-
-    def _aim(self) -> None:
-        assert self.route is not None
-        self.memory.goal = self.route.local_goal
-        self._aimed_at = self.memory.steps
+    @property
+    def closed(self) -> Link | None:
+        """The hop found closed (every cell tried), while it waits for a new plan."""
+        return None if self.route is None else self.route.closed
 
     def follow(self, plan: RoutePlan) -> None:
         """Follow a new plan (the route planner's repair) from its first hop."""
         assert self.route is not None
-        self.route.replace(plan)
-        self.closed = None
-        self._aim()
+        self.route.follow(plan, self.memory.steps)
+        self.memory.goal = self.route.local_goal
 
     def moved(self, cell: Cell) -> None:
         self.memory.moved(cell)
-        if self.route is not None and self.route.advance(cell):
-            self._aim()
+        if self.route is not None and self.route.moved(cell, self.memory.steps):
+            self.memory.goal = self.route.local_goal
 
     def refused(self, target: Cell) -> None:
         self.memory.refused(target)

@@ -5,7 +5,7 @@ before the run (as the reconfiguration hands its roles the max-flow plan), and o
 route planner (the live Catom of lowest id other than the mover), holds the planner's model of the
 structure: the :class:`~catomnav.planner.mm_route.HopGraph` of the scaffold as built, without its
 faults, which nobody knows. When a fault closes a hop (every cell of the next MM it tried failed,
-see :class:`RouteSettings`), the mover sends the planner a ``HopClosed``; the planner adds that
+see :class:`~catomnav.planner.route_plan.RouteSettings`), the mover sends the planner a ``HopClosed``; the planner adds that
 link to the ones it knows closed and answers with a ``RouteUpdate``: a plan from the MM the mover is
 in avoiding all of them, or none when no route is left. Both are counted module-to-module
 messages (one each: the relaying through the structure between the two is not modelled, as for
@@ -20,43 +20,13 @@ from typing import TYPE_CHECKING, Any
 
 from ..messaging import DropReason, HopClosed, RouteUpdate
 from ..planner.mm_route import HopGraph, NoRouteError
-from ..planner.route_plan import Hop, Link, RoutePlan, plan_route
+from ..planner.route_plan import Hop, Link, RoutePlan, RouteSettings, plan_route
 from ..sim.motion_graph import MotionGraph
 from ..sim.scaffold import MMCoord
 from ..sim.scenarios import get_scenario
 
 if TYPE_CHECKING:
     from ..messaging import Endpoint
-
-
-@dataclass(frozen=True)
-class RouteSettings:
-    """How hop by hop navigation gives up on a local goal, and what the plan offers instead.
-
-    A local goal not reached within ``patience_slack + patience_per_motion * m`` motion attempts
-    (``m``: the hop's planned motions) counts as closed: the mover aims at the hop's next cell, of
-    which the planner gives up to ``alternatives`` besides the entry cell; once they are all tried
-    it reports the hop closed to the route planner (``repairs`` times at most in one run).
-    """
-
-    alternatives: int = 2
-    patience_slack: int = 8  # motion attempts
-    patience_per_motion: float = 3.0  # motion attempts per planned motion of the hop
-    repairs: int = 8
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.alternatives <= 16:
-            raise ValueError(f"route alternatives must be in 0..16, got {self.alternatives}")
-        if not 1 <= self.patience_slack <= 1000:
-            raise ValueError(f"route patience slack must be in 1..1000 motion attempts, got {self.patience_slack}")
-        if not 0.0 <= self.patience_per_motion <= 100.0:
-            raise ValueError(f"route patience per motion must be in 0..100 attempts, got {self.patience_per_motion}")
-        if not 0 <= self.repairs <= 1000:
-            raise ValueError(f"route repairs must be in 0..1000, got {self.repairs}")
-
-    def patience(self, hop: Hop) -> int:
-        """Motion attempts allowed towards one local goal of ``hop``."""
-        return self.patience_slack + int(self.patience_per_motion * hop.motions)
 
 
 @dataclass(frozen=True)

@@ -101,15 +101,53 @@ def _other_cells(hops: HopGraph, mm: MMCoord, entry: Cell, count: int) -> tuple[
     return tuple(box[:count])
 
 
-class RouteProgress:
-    """Where a Catom is along its plan: the hop it makes now, and which of that hop's cells it aims at."""
+@dataclass(frozen=True)
+class RouteSettings:
+    """How hop by hop navigation gives up on a local goal, and what the plan offers instead.
 
-    def __init__(self, plan: RoutePlan) -> None:
+    A local goal not reached within ``patience_slack + patience_per_motion * m`` motion attempts
+    (``m``: the hop's planned motions) counts as closed: the mover aims at the hop's next cell, of
+    which the planner gives up to ``alternatives`` besides the entry cell; once they are all tried
+    it reports the hop closed to the route planner (``repairs`` times at most in one run).
+    """
+
+    alternatives: int = 2
+    patience_slack: int = 8  # motion attempts
+    patience_per_motion: float = 3.0  # motion attempts per planned motion of the hop
+    repairs: int = 8
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.alternatives <= 16:
+            raise ValueError(f"route alternatives must be in 0..16, got {self.alternatives}")
+        if not 1 <= self.patience_slack <= 1000:
+            raise ValueError(f"route patience slack must be in 1..1000 motion attempts, got {self.patience_slack}")
+        if not 0.0 <= self.patience_per_motion <= 100.0:
+            raise ValueError(f"route patience per motion must be in 0..100 attempts, got {self.patience_per_motion}")
+        if not 0 <= self.repairs <= 1000:
+            raise ValueError(f"route repairs must be in 0..1000, got {self.repairs}")
+
+    def patience(self, hop: Hop) -> int:
+        """Motion attempts allowed towards one local goal of ``hop``."""
+        return self.patience_slack + int(self.patience_per_motion * hop.motions)
+
+
+class RouteProgress:
+    """Where a Catom is along its plan: the hop it makes now, which of that hop's cells it aims at, since when.
+
+    The caller tells it of every motion (:meth:`moved`) and, before every decision, how many motion
+    attempts the Catom has made (:meth:`patient`); both say whether the local goal changed. When the
+    hop has no cell left to try, :attr:`closed` names it until a new plan is followed (:meth:`follow`).
+    """
+
+    def __init__(self, plan: RoutePlan, settings: RouteSettings | None = None) -> None:
         self.plan = plan
+        self.settings = settings or RouteSettings()
         self.tiling = Tiling(plan.first_seed)
         self.hop = 0
         self.choice = 0  # index into the hop's cells
         self.here: MMCoord = plan.origin  # the MM the current hop leaves
+        self.since = 0  # motion attempts made when the current local goal was set
+        self.closed: Link | None = None
 
     @property
     def current(self) -> Hop:
@@ -124,27 +162,26 @@ class RouteProgress:
         """The hop it makes now, as a link between MMs."""
         return (self.here, self.current.mm)
 
-    def advance(self, cell: Cell) -> bool:
-        """The Catom moved to ``cell``: whether that made a hop (towards the current or a later MM of the plan)."""
+    def moved(self, cell: Cell, steps: int) -> bool:
+        """The Catom moved to ``cell`` (after ``steps`` attempts): whether that made a hop (towards the current MM
+        of the plan or a later one), and so changed the local goal."""
         mm = self.tiling.coord_of(cell)
         made = [k for k in range(self.hop, len(self.plan.hops) - 1) if self.plan.hops[k].mm == mm]
         if not made:
             return False
-        self.here = mm
-        self.hop = made[-1] + 1
-        self.choice = 0
+        self.here, self.hop, self.choice, self.since = mm, made[-1] + 1, 0, steps
         return True
 
-    def try_another(self) -> bool:
-        """Aim at the hop's next cell; False when none is left (the hop is closed)."""
-        if self.choice + 1 >= len(self.current.cells):
-            return False
-        self.choice += 1
+    def patient(self, steps: int) -> bool:
+        """Whether, at ``steps`` attempts, the Catom still has a local goal: the current one, or the hop's next cell
+        once the current one has outlived its patience. False when the hop has none left: :attr:`closed`."""
+        while steps - self.since >= self.settings.patience(self.current):
+            if self.choice + 1 >= len(self.current.cells):
+                self.closed = self.link
+                return False
+            self.choice, self.since = self.choice + 1, steps
         return True
 
-    def replace(self, plan: RoutePlan) -> None:
+    def follow(self, plan: RoutePlan, steps: int) -> None:
         """Follow ``plan`` (a repair from where the Catom is) from its first hop."""
-        self.plan = plan
-        self.hop = 0
-        self.choice = 0
-        self.here = plan.origin
+        self.plan, self.hop, self.choice, self.here, self.since, self.closed = plan, 0, 0, plan.origin, steps, None

@@ -20,6 +20,11 @@ the echo tree, see ``catomnav.modules.gather_navigator``) and the rounds (not me
 Message counts do not depend on it, unless the gather's records travel one by one
 (``gather_replies="per-record"``: one message per record and hop, so the tree decides the count).
 
+With ``route="mm"`` the learned firmware navigates hop by hop along the planner's meta-module route
+(handed over before the run; see ``catomnav.modules.route_repair``), and episodes whose start and goal
+no route of lone-Catom hops joins (on the structure as built) are counted apart as unreachable; the
+baselines plan as without a route (each row says its ``route``).
+
 With ``loss``/``world_loss`` every run loses messages on purpose, episode ``k`` of a fault level with
 the loss seed drawn from ``(seed, k)``; the rows then also give the messages dropped (by reason) and
 sent again (by kind), summed over the row's runs. The gather baselines' retries are timed, so under
@@ -37,6 +42,9 @@ import numpy as np
 
 from ..messaging import TRANSPORTS, LossModel
 from ..modules.gather_navigator import METHODS, PilotSettings
+from ..modules.route_repair import hop_graph_of
+from ..planner.mm_route import HopGraph, NoRouteError
+from ..planner.route_plan import ROUTES
 from ..policies.evaluation import episode_options
 from ..policies.numpy_policy import DEFAULT_POLICY, NumpyPolicy, load_policy
 from ..sim.fault_model import PROTOCOLS, FaultModel, FaultSchedule
@@ -79,6 +87,7 @@ class CompareConfig:
     timeout: float = 120.0
     loss: float = 0.0  # fraction of module-to-module messages lost
     world_loss: float = 0.0  # ... of messages between the world and the Catoms
+    route: str = "direct"  # how the learned firmware is guided (``ROUTES``)
 
     def __post_init__(self) -> None:
         checks = [
@@ -91,6 +100,7 @@ class CompareConfig:
             (self.episodes is None or self.episodes >= 1, "episodes must be at least 1"),
             (self.transport in TRANSPORTS, f"transport must be one of {', '.join(TRANSPORTS)}"),
             (self.processes is None or self.transport == "zenoh", "processes go with the zenoh transport"),
+            (self.route in ROUTES, f"route must be one of {', '.join(ROUTES)}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -111,7 +121,12 @@ class CompareConfig:
             timeout=self.timeout,
             pilot=PilotSettings(method, self.gather_radius, self.repair_radius, gather_replies=self.gather_replies),
             loss=LossModel(self.loss, self.world_loss, self.seed),
+            route=self.route_of(method),
         )
+
+    def route_of(self, method: str) -> str:
+        """The route ``method`` follows: the learned firmware's is ``route``; the baselines plan on their own."""
+        return self.route if method == "rl" else "direct"
 
     def loss_for(self, episode: int) -> LossModel:
         """The loss model of episode number ``episode`` (its own seed, so episodes do not lose alike)."""
@@ -146,6 +161,7 @@ def compare_episodes(env: NavigationEnv, config: CompareConfig, count: int) -> t
     draws = np.random.default_rng([config.seed, count])
     model = FaultModel(count, config.kind, config.protocol, config.mid_episode) if count else None
     episodes, unreachable = [], 0
+    hops = hop_graph_of(env.scenario.name) if config.route == "mm" else None
     for k in range(config.episodes or len(env.goals)):
         goal = env.goals[k % len(env.goals)]
         if config.start == "near":
@@ -153,11 +169,20 @@ def compare_episodes(env: NavigationEnv, config: CompareConfig, count: int) -> t
         else:
             start = tuple(episode_options(env, goal, pairs).get("start", env.scenario.start))
         schedule = model.sample(draws, env.graph, start, goal) if model else FaultSchedule()  # type: ignore[arg-type]
-        if env.graph.distance(start, goal, schedule.all) is None:  # type: ignore[arg-type]
+        if env.graph.distance(start, goal, schedule.all) is None or (hops is not None and not _routed(hops, start, goal)):  # type: ignore[arg-type]
             unreachable += 1
             continue
         episodes.append(Episode(env.scenario, goal, schedule.initial, schedule.appearing, start))  # type: ignore[arg-type]
     return episodes, unreachable
+
+
+def _routed(hops: HopGraph, start: Cell, goal: Cell) -> bool:
+    """Whether a route of lone-Catom hops joins ``start`` to ``goal`` on the structure as built."""
+    try:
+        hops.local_goals(start, goal)
+    except NoRouteError:
+        return False
+    return True
 
 
 def _mean(values: Sequence[float]) -> float | None:
@@ -165,7 +190,13 @@ def _mean(values: Sequence[float]) -> float | None:
 
 
 def summarise(
-    scenario: str, catoms: int, method: str, faults: int, results: Sequence[LaunchResult], unreachable: int
+    scenario: str,
+    catoms: int,
+    method: str,
+    faults: int,
+    results: Sequence[LaunchResult],
+    unreachable: int,
+    route: str = "direct",
 ) -> dict[str, Any]:
     """One row of the table (see the module docstring); ``messages_per_motion`` is over all motions made."""
     m2m = [r.messages["module_to_module"] for r in results]
@@ -175,6 +206,7 @@ def summarise(
         "scenario": scenario,
         "catoms": catoms,
         "method": method,
+        "route": route,
         "faults": faults,
         "episodes": len(results),
         "unreachable": unreachable,
@@ -185,6 +217,7 @@ def summarise(
         "mean_rounds": None if None in rounds else _mean(rounds),  # type: ignore[arg-type]
         "messages_per_motion": round(sum(m2m) / motions, 4) if motions else None,
         "outcomes": dict(sorted(Counter(r.reason for r in results).items())),
+        "route_repairs": sum(r.messages["by_kind"].get("HopClosed", 0) for r in results),
         "dropped": _sum_tables(r.messages["dropped"] for r in results),
         "retries": _sum_tables(r.messages["retries"] for r in results),
     }
@@ -222,7 +255,11 @@ def run_compare(config: CompareConfig, progress: Progress | None = None, policy:
                     run = replace(launch, loss=config.loss_for(k)) if launch.loss.active else launch
                     results.append(Launcher(run, episode=episode, policy=policy).run())
                     done += 1
-                rows.append(summarise(scenario.name, len(scenario.base_world), method, count, results, unreachable))
+                rows.append(
+                    summarise(
+                        scenario.name, len(scenario.base_world), method, count, results, unreachable, config.route_of(method)
+                    )
+                )
     return {
         "scenarios": list(config.scenarios),
         "methods": list(config.methods),
@@ -232,6 +269,7 @@ def run_compare(config: CompareConfig, progress: Progress | None = None, policy:
         "transport": config.transport,
         "seed": config.seed,
         "gather_replies": config.gather_replies,
+        "route": config.route,
         "loss": config.loss,
         "world_loss": config.world_loss,
         "rows": rows,

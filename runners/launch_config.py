@@ -7,8 +7,7 @@ from dataclasses import dataclass
 from ..messaging import NO_LOSS, TRANSPORTS, LossModel
 from ..modules.gather_navigator import PilotSettings
 from ..modules.retry import RetrySettings
-from ..modules.route_repair import RouteSettings
-from ..planner.route_plan import ROUTES
+from ..planner.route_plan import ROUTES, RouteSettings
 from ..policies.numpy_policy import DEFAULT_POLICY
 from ..sim.lattice import Cell
 

@@ -26,6 +26,7 @@ from ..console import (
 from ..console import progress as progress_bar
 from ..messaging import TRANSPORTS
 from ..modules.gather_navigator import GATHER_REPLIES, METHODS, WHOLE_STRUCTURE
+from ..planner.route_plan import ROUTES
 from ..policies.numpy_policy import PolicyFileError, load_policy
 from ..runners.compare import STARTS, CompareConfig, run_compare
 from ..runners.launch import LaunchError
@@ -93,6 +94,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         " the goal (near: navigations of the same length on every size), or auto: fixed for paper-3mm, goals for"
         " generated scaffolds (default)",
     )
+    p.add_argument(
+        "--route",
+        choices=ROUTES,
+        default="direct",
+        help="the learned firmware towards the goal (direct, default) or hop by hop along the planner's meta-module"
+        " route (mm: scaffolds only; start/goal pairs no route of lone-Catom hops joins count apart)",
+    )
     p.add_argument("--transport", choices=TRANSPORTS, default="memory", help="memory (default) or zenoh")
     p.add_argument(
         "--processes", type=processes_argument, metavar="per-catom|N", help="Zenoh only: Catom processes (default: per-catom)"
@@ -146,6 +154,7 @@ def config_of(args: argparse.Namespace) -> CompareConfig:
             timeout=args.timeout,
             loss=args.loss,
             world_loss=args.world_loss,
+            route=args.route,
         )
 
 
@@ -192,7 +201,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
             (
                 r["scenario"],
                 r["faults"],
-                r["method"],
+                r["method"] if r.get("route", "direct") == "direct" else f"{r['method']}, route {r['route']}",
                 f"{r['episodes']} (+{r['unreachable']})",
                 None if r["success_rate"] is None else f"{r['success_rate']:.1%}",
                 _cell(r["mean_motions"], 2),

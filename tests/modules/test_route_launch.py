@@ -1,0 +1,134 @@
+"""``launch --route mm``: the mover follows the planner's meta-module route, handed over before the run, hop by hop."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from catomnav.messaging import DropReason, HopClosed, MemoryTransport, RouteUpdate
+from catomnav.modules.route_repair import RoutePlanner, RouteSetup, hop_graph_of, plan_entries, plan_of_entries
+from catomnav.planner.route_plan import RoutePlan, RouteSettings, plan_route
+from catomnav.policies.evaluation import PolicyAgent, episode_options, run_episode
+from catomnav.policies.numpy_policy import NumpyPolicy, load_policy
+from catomnav.runners.episode import Episode
+from catomnav.runners.launch import Launcher
+from catomnav.runners.launch_config import LaunchConfig
+from catomnav.runners.launch_result import LaunchResult
+from catomnav.sim.faults import FaultyCell
+from catomnav.sim.navigation_env import NavigationEnv
+
+SCAFFOLD = "scaffold-4x4x4"
+
+
+@pytest.fixture(scope="module")
+def policy() -> NumpyPolicy:
+    return load_policy("default")
+
+
+@pytest.fixture(scope="module")
+def env() -> NavigationEnv:
+    return NavigationEnv(SCAFFOLD, start="goals", max_steps=200)
+
+
+def launch(config: LaunchConfig, policy: NumpyPolicy, episode: Episode | None = None) -> LaunchResult:
+    return Launcher(config, episode=episode, policy=policy).run()
+
+
+def counts(result: LaunchResult) -> tuple:
+    m = result.messages
+    return result.path, m["total"], m["module_to_module"], m["bytes"], m["by_kind"], m["dropped"], m["retries"]
+
+
+def test_launch_route_mm_reaches_the_goal_on_scaffold_4x4x4_with_the_same_counts_in_memory_and_over_zenoh(
+    policy: NumpyPolicy,
+) -> None:
+    config = LaunchConfig(scenario=SCAFFOLD, transport="memory", route="mm", max_steps=200, seed=3)
+    memory = launch(config, policy)
+    zenoh = launch(replace(config, transport="zenoh", processes=4), policy)
+    assert memory.success and memory.reason == "goal" and memory.route == "mm" and memory.hops is not None and memory.hops > 2
+    assert counts(zenoh) == counts(memory)
+    assert zenoh.to_json()["route"] == "mm" and zenoh.processes == 4
+
+
+def test_the_firmware_makes_the_hops_of_the_evaluation(policy: NumpyPolicy, env: NavigationEnv) -> None:
+    """Same start, goal and route: the distributed mover takes exactly the path ``evaluate --route mm`` takes."""
+    router = hop_graph_of(SCAFFOLD)
+    rng = np.random.default_rng(5)
+    for k in range(6):
+        goal = env.goals[int(rng.integers(len(env.goals)))]
+        options = episode_options(env, goal, rng)
+        expected = run_episode(PolicyAgent(policy), env, options, seed=k, router=router)
+        episode = Episode(env.scenario, goal, (), (), tuple(options["start"]))
+        result = launch(LaunchConfig(scenario=SCAFFOLD, transport="memory", route="mm", max_steps=200), policy, episode)
+        assert result.path == [tuple(c) for c in expected["path"]] and result.success == expected["success"]
+
+
+def test_direct_stays_the_default_and_plans_no_route(policy: NumpyPolicy) -> None:
+    config = LaunchConfig(scenario=SCAFFOLD, transport="memory", max_steps=200, seed=3)
+    direct = launch(config, policy)
+    assert direct.route == "direct" and direct.hops is None
+    assert not {"HopClosed", "RouteUpdate"} & direct.messages["by_kind"].keys()
+
+
+def test_a_closed_hop_is_retried_through_other_cells_then_repaired_by_the_route_planner(
+    policy: NumpyPolicy, env: NavigationEnv
+) -> None:
+    """A fault on the first local goal, and a patience of one attempt per local goal: every cell of the hop is
+    tried, the hop is reported closed, and the planner's new route avoids it; the same counts over Zenoh."""
+    hops = hop_graph_of(SCAFFOLD)
+    start, goal = env.goals[0], env.goals[-1]
+    plan = plan_route(hops, start, goal)
+    assert len(plan.hops) > 2
+    episode = Episode(env.scenario, goal, (FaultyCell(plan.hops[0].cells[0]),), (), start)
+    settings = RouteSettings(patience_slack=1, patience_per_motion=0.0, repairs=2)
+    config = LaunchConfig(scenario=SCAFFOLD, transport="memory", route="mm", max_steps=200, route_settings=settings)
+    memory = launch(config, policy, episode)
+    by_kind = memory.messages["by_kind"]
+    assert by_kind["HopClosed"] == by_kind["RouteUpdate"] >= 1
+    assert memory.messages["module_to_module"] >= by_kind["HopClosed"] + by_kind["RouteUpdate"]
+    zenoh = launch(replace(config, transport="zenoh", processes=3), policy, episode)
+    assert counts(zenoh) == counts(memory)
+
+
+def test_the_route_planner_avoids_every_hop_reported_closed_and_answers_a_repeat_alike() -> None:
+    hops = hop_graph_of(SCAFFOLD)
+    mms = sorted(hops.hops)
+    start, goal = hops.entry(mms[0]), hops.entry(mms[-1])
+    plan = plan_route(hops, start, goal)
+    setup = RouteSetup(mover=641, planner=1, plan=plan)
+    transport = MemoryTransport("route-test")
+    inbox: list = []
+    transport.endpoint(641, inbox.append)
+    planner = RoutePlanner(transport.endpoint(1, lambda msg: None), hops, setup)
+    drops: list[DropReason] = []
+    closed = plan.links[0]
+    ask = HopClosed(7, *closed, run="route-test", sender=641, receiver=1)
+    planner.on_hop_closed(ask, drops.append)
+    planner.on_hop_closed(ask, drops.append)
+    planner.on_hop_closed(HopClosed(8, *closed, run="route-test", sender=5, receiver=1), drops.append)
+    transport.run_until_idle()
+    assert drops == [DropReason.DUPLICATE, DropReason.CONTRADICTS]
+    assert len(inbox) == 2 and inbox[0] == inbox[1] and isinstance(inbox[0], RouteUpdate)
+    repaired = plan_of_entries(inbox[0].origin, inbox[0].entries, plan.first_seed)
+    assert repaired.goal == goal and repaired.origin == closed[0] and closed not in repaired.links
+
+
+def test_a_route_plan_survives_json_and_the_wire() -> None:
+    hops = hop_graph_of(SCAFFOLD)
+    mms = sorted(hops.hops)
+    plan = plan_route(hops, hops.entry(mms[0]), hops.entry(mms[-1]), alternatives=3)
+    assert RoutePlan.from_json(plan.to_json()) == plan
+    assert plan_of_entries(plan.origin, plan_entries(plan), plan.first_seed) == plan
+    setup = RouteSetup(641, 1, plan, RouteSettings(alternatives=3, patience_slack=5, patience_per_motion=2.5, repairs=4))
+    assert RouteSetup.from_json(setup.to_json()) == setup
+    assert all(len(hop.cells) == 4 for hop in plan.hops[:-1]) and plan.hops[-1].cells == (plan.goal,)
+
+
+@pytest.mark.parametrize(
+    "field, value", [("alternatives", -1), ("patience_slack", 0), ("patience_per_motion", float("nan")), ("repairs", 1001)]
+)
+def test_route_settings_out_of_range_are_refused(field: str, value: float) -> None:
+    with pytest.raises(ValueError, match="route"):
+        RouteSettings(**{field: value})
