@@ -1,4 +1,8 @@
-"""``catomnav fault-curves``: success against the number and kind of faults, for policies and A* baselines."""
+"""``catomnav fault-curves``: success against the number and kind of faults, for policies and A* baselines.
+
+With ``--route mm`` the policies navigate hop by hop along the planner's meta-module route, as
+``evaluate --route mm`` does (the A* baselines plan the whole way, as without it).
+"""
 
 from __future__ import annotations
 
@@ -6,8 +10,10 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from ..console import episodes, fault_count, output_dir, seed, stdout, table, write_json
+from ..console import UsageError, episodes, fault_count, max_steps, output_dir, seed, stdout, table, write_json
 from ..console import progress as progress_bar
+from ..planner.mm_route import HopGraph
+from ..planner.route_plan import ROUTES
 from ..policies.evaluation import BlindAStarAgent, OracleAStarAgent, PolicyAgent, evaluate
 from ..policies.numpy_policy import load_policy
 from ..sim.fault_model import PROTOCOLS, FaultModel
@@ -42,6 +48,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--protocol", choices=PROTOCOLS, default="on-path", help="where faults go (default: on-path)")
     p.add_argument("--episodes", type=episodes, default=1000, help="episodes per point (default: 1,000)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the fault draws (default: 0)")
+    p.add_argument(
+        "--route",
+        choices=ROUTES,
+        default="direct",
+        help="the policies towards the goal (direct, default) or hop by hop along the planner's meta-module route (mm)",
+    )
+    p.add_argument("--start", choices=("fixed", "goals"), default="fixed", help="the scenario's start, or random goals")
+    p.add_argument("--max-steps", type=max_steps, default=50, help="step limit of an episode (default: 50)")
     p.add_argument("--out", type=output_dir, required=True, metavar="DIR", help="directory for fault_curves.json and .png")
     p.set_defaults(run=run)
 
@@ -49,7 +63,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     paths = args.policy or ["default"]
     policies = [PolicyAgent(load_policy(p), name=p) for p in paths]
-    env = NavigationEnv(args.scenario, layout=policies[0].policy.layout.name)
+    env = NavigationEnv(args.scenario, start=args.start, layout=policies[0].policy.layout.name, max_steps=args.max_steps)
+    router = None
+    if args.route == "mm":
+        if env.scenario.scaffold is None:
+            raise UsageError(f"--route mm needs a scenario made of meta-modules; {args.scenario} has none")
+        router = HopGraph.build(env.scenario.scaffold, env.graph)
     agents: list[Any] = [*policies, BlindAStarAgent(), OracleAStarAgent()]
     rows: list[dict[str, Any]] = []
     points = len(args.kinds) * len(args.faults) * len(agents)
@@ -59,10 +78,14 @@ def run(args: argparse.Namespace) -> int:
             for count in args.faults:
                 faults = FaultModel(count, kind, args.protocol) if count else None
                 for agent in agents:
-                    report = evaluate(agent, env, args.episodes if count else None, args.seed, faults, path_agent=policies[0])
+                    routed = router if agent in policies else None
+                    report = evaluate(
+                        agent, env, args.episodes if count else None, args.seed, faults, path_agent=policies[0], router=routed
+                    )
                     rows.append(
                         {
                             "agent": agent.name,
+                            "route": "direct" if routed is None else args.route,
                             "kind": kind,
                             "faults": count,
                             "episodes": report.episodes,
@@ -73,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
                     )
                     progress.advance(task)
     out = Path(args.out)
-    data = {"scenario": args.scenario, "protocol": args.protocol, "seed": args.seed, "rows": rows}
+    data = {"scenario": args.scenario, "protocol": args.protocol, "seed": args.seed, "route": args.route, "rows": rows}
     write_json(out / "fault_curves.json", data)
     from ..runners.plots import plot_fault_curves
 
