@@ -396,3 +396,23 @@ class RouteUpdate(Message):
     seq: Seq
     origin: CellField
     entries: RouteEntries
+
+
+MAX_REGION = 32  # MMs of one region gather: a hop's section is its two MMs and their 6-neighbours (12 at most)
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class RegionGatherRequest(Message):
+    """Gather-graph baseline, hop by hop: a ``GatherRequest`` relayed only to the Catoms whose cell lies in one of the
+    ``region``'s MMs (coordinates on the tiling whose MM (0, 0, 0) has its seed at ``first_seed``); answered by
+    ``GatherReply`` as a ``GatherRequest`` is."""
+
+    KIND = 29
+    TRAFFIC = Traffic.MODULE
+    origin: NodeId
+    request_id: Seq
+    ttl: Ttl
+    relay: Annotated[Relay, wire.EnumCode(Relay)]
+    first_seed: CellField
+    region: Annotated[tuple[Cell, ...], wire.ListOf(wire.CELL, MAX_REGION)]

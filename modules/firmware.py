@@ -74,6 +74,7 @@ from ..messaging import (
     NeighbourQuery,
     NeighbourReply,
     NewcomerReport,
+    RegionGatherRequest,
     Role,
     RouteUpdate,
     RunCommand,
@@ -186,6 +187,7 @@ class Catom:
             MotionDone: self.on_motion_done,
             GatherRequest: self.relay.on_request,
             GatherReply: self.relay.on_reply,
+            RegionGatherRequest: self.relay.on_request,
             HopClosed: self.on_hop_closed,
             RouteUpdate: self.on_route_update,
         }

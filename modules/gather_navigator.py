@@ -81,13 +81,17 @@ from ..messaging import (
     MotionDeny,
     MotionDone,
     MotionRequest,
+    RegionGatherRequest,
     Relay,
 )
 from ..messaging.wire import MAX_U16, Record
 from ..planner.astar import MoverSuccessors, astar
 from ..planner.gather_graph import GatheredGraph
+from ..planner.mm_graph import mm_neighbours
+from ..planner.route_plan import RouteProgress
 from ..sim.faults import Fault, fault_from_json, fault_to_json
 from ..sim.lattice import Cell, Grid, neighbour
+from ..sim.scaffold import MMCoord, Tiling
 from ..sim.world import Module, Motion, World
 from .retry import Awaited
 
@@ -98,6 +102,8 @@ METHODS = ("rl", "gather-astar", "local-repair", "oracle")
 WHOLE_STRUCTURE = MAX_U16  # the ttl of a gather without radius: more hops than any structure is deep
 GATHER_TIMEOUT_S = 30.0
 GATHER_REPLIES = {"per-record": Relay.PER_RECORD, "aggregated": Relay.AGGREGATED}
+GATHER_REGIONS = ("whole", "section")  # a gather through the whole structure, or per hop through the hop's section
+Region = tuple[Cell, tuple[MMCoord, ...]]  # a region gather's tiling (its first seed) and MMs
 
 
 # --- the static side: every Catom ------------------------------------------------------------------
@@ -121,6 +127,7 @@ class _Wave:
     ttl: int = 0  # of the requests it forwarded
     reply: GatherReply | None = None  # the aggregated reply it sent its parent (sent again if asked again)
     retry: Awaited | None = None  # asks the awaited neighbours again (when messages can be lost)
+    region: Region | None = None  # a region gather's: relayed only into these MMs
 
     @property
     def keeps(self) -> bool:
@@ -150,10 +157,21 @@ class GatherRelay:
         self.catom.endpoint.transport.counter.count_retry(type(msg).__name__)
         self.catom.endpoint.send(msg)
 
-    def gather(self, ttl: int, done: Callable[[list[Record]], None], relay: Relay = Relay.AGGREGATED) -> None:
-        """Gather the records of the Catoms up to ``ttl`` hops away; ``done`` gets them once all are in."""
+    def gather(
+        self, ttl: int, done: Callable[[list[Record]], None], relay: Relay = Relay.AGGREGATED, region: Region | None = None
+    ) -> None:
+        """Gather the records of the Catoms up to ``ttl`` hops away (within ``region``'s MMs, if given); ``done`` gets
+        them once all are in."""
         self._last_id += 1
-        self._join(self.catom.node_id, self._last_id, relay, None, ttl, done)
+        self._join(self.catom.node_id, self._last_id, relay, None, ttl, done, region)
+
+    def _request(self, origin: int, wave: _Wave, receiver: int) -> GatherRequest | RegionGatherRequest:
+        """The request of ``origin``'s gather that this Catom sends ``receiver``."""
+        envelope = self.catom.endpoint.envelope(receiver)
+        if wave.region is None:
+            return GatherRequest(origin, wave.request_id, wave.ttl, wave.relay, **envelope)
+        first_seed, mms = wave.region
+        return RegionGatherRequest(origin, wave.request_id, wave.ttl, wave.relay, first_seed, mms, **envelope)
 
     def _join(
         self,
@@ -163,16 +181,29 @@ class GatherRelay:
         parent: int | None,
         ttl: int,
         done: Callable[[list[Record]], None] | None = None,
+        region: Region | None = None,
     ) -> None:
         catom = self.catom
-        assert catom.cell is not None
+        cell = catom.cell
+        assert cell is not None
         out_ttl = ttl if parent is None else ttl - 1
-        targets = [m for m in catom.neighbours.values() if m != parent] if out_ttl > 0 else []
+        inside = _inside(region)
+        targets = [m for d, m in catom.neighbours.items() if m != parent and inside(neighbour(cell, d))] if out_ttl > 0 else []
         alive = catom.endpoint.transport.alive()
-        own = [] if parent is None else [(catom.cell, catom.contacts, catom.broken)]
-        wave = _Wave(request_id, relay, parent, frozenset(targets), {m for m in targets if m in alive}, own, done, ttl=out_ttl)
+        own = [] if parent is None else [(cell, catom.contacts, catom.broken)]
+        wave = _Wave(
+            request_id,
+            relay,
+            parent,
+            frozenset(targets),
+            {m for m in targets if m in alive},
+            own,
+            done,
+            ttl=out_ttl,
+            region=region,
+        )
         self._waves[origin] = wave
-        requests = [GatherRequest(origin, request_id, out_ttl, relay, **catom.endpoint.envelope(m)) for m in targets]
+        requests = [self._request(origin, wave, m) for m in targets]
         if catom.endpoint.transport.loss.active and relay is Relay.AGGREGATED:
             retry = catom.retry
             wave.retry = Awaited(catom.endpoint, catom.clock, retry.reply_timeout, retry.gather_attempts)
@@ -187,14 +218,11 @@ class GatherRelay:
         """Ask again only the neighbours still awaited (none: the wait is over)."""
         if wave.retry is None:
             return
-        envelope = self.catom.endpoint.envelope
-        wave.retry.narrow(
-            [GatherRequest(origin, wave.request_id, wave.ttl, wave.relay, **envelope(m)) for m in sorted(wave.awaiting)]
-        )
+        wave.retry.narrow([self._request(origin, wave, m) for m in sorted(wave.awaiting)])
         if not wave.awaiting or wave.finished:
             wave.retry.answered()
 
-    def on_request(self, msg: GatherRequest) -> None:
+    def on_request(self, msg: GatherRequest | RegionGatherRequest) -> None:
         if self.catom.cell is None:
             return  # not started: it knows nothing to tell
         wave = self._waves.get(msg.origin)
@@ -205,16 +233,15 @@ class GatherRelay:
                 else:
                     self.catom.drop(DropReason.DUPLICATE)  # still gathering: the reply comes when it is complete
             elif msg.sender in wave.forwarded and msg.sender not in wave.awaiting:  # it never got the request sent
-                self._send_again(
-                    GatherRequest(msg.origin, msg.request_id, wave.ttl, wave.relay, **self.catom.endpoint.envelope(msg.sender))
-                )
+                self._send_again(self._request(msg.origin, wave, msg.sender))
             elif msg.sender in wave.forwarded:
                 self._answered(msg.origin, wave, msg.sender)
             else:
                 endpoint = self.catom.endpoint
                 endpoint.send(GatherReply(msg.origin, msg.request_id, (), **endpoint.envelope(msg.sender)))
         elif (wave is None or wave.request_id < msg.request_id) and msg.origin != self.catom.node_id:
-            self._join(msg.origin, msg.request_id, msg.relay, msg.sender, msg.ttl)
+            region = (msg.first_seed, msg.region) if isinstance(msg, RegionGatherRequest) else None
+            self._join(msg.origin, msg.request_id, msg.relay, msg.sender, msg.ttl, region=region)
 
     def on_reply(self, msg: GatherReply) -> None:
         wave = self._waves.get(msg.origin)
@@ -268,6 +295,14 @@ class GatherRelay:
         endpoint.send(reply)
 
 
+def _inside(region: Region | None) -> Callable[[Cell], bool]:
+    """Whether a cell lies in one of ``region``'s MMs (always, without a region)."""
+    if region is None:
+        return lambda cell: True
+    tiling, mms = Tiling(region[0]), frozenset(region[1])
+    return lambda cell: tiling.coord_of(cell) in mms
+
+
 # --- the mobile side: pilots -----------------------------------------------------------------------
 
 
@@ -280,6 +315,7 @@ class PilotSettings:
     repair_radius: int = 1  # hops of local-repair's gather after a denial (1: the Catoms the mover touches)
     gather_timeout: float = GATHER_TIMEOUT_S
     gather_replies: str = "aggregated"  # a name of GATHER_REPLIES
+    gather_region: str = "whole"  # a name of GATHER_REGIONS ("section" needs a route plan)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -292,11 +328,14 @@ class PilotSettings:
             raise ValueError("the gather timeout must be positive")
         if self.gather_replies not in GATHER_REPLIES:
             raise ValueError(f"gather replies must be one of {', '.join(GATHER_REPLIES)}, got {self.gather_replies!r}")
+        if self.gather_region not in GATHER_REGIONS:
+            raise ValueError(f"gather region must be one of {', '.join(GATHER_REGIONS)}, got {self.gather_region!r}")
 
     def args(self) -> list[str]:
         """The same settings as options of ``python -m catomnav.modules.host``."""
         out = ["--method", self.method, "--repair-radius", str(self.repair_radius)]
         out += ["--gather-timeout", str(self.gather_timeout), "--gather-replies", self.gather_replies]
+        out += ["--gather-region", self.gather_region]
         return out if self.gather_radius is None else [*out, "--gather-radius", str(self.gather_radius)]
 
 
@@ -423,16 +462,27 @@ class _Pilot:
 
 
 class GatherPilot(_Pilot):
-    """``gather-astar`` and ``local-repair`` (``settings.method``): gather, plan, move, gather again on a denial."""
+    """``gather-astar`` and ``local-repair`` (``settings.method``): gather, plan, move, gather again on a denial.
+
+    With ``gather_region="section"`` and a route plan handed over before the run (``Catom.route``), it
+    goes hop by hop: it gathers the hop's section only (the two MMs of the hop and their 6-neighbours,
+    a ``RegionGatherRequest``), plans to the hop's local goal on that picture, and on arriving in the
+    next MM of the plan (as the learned firmware counts it, ``RouteProgress``) gathers the next section.
+    """
 
     def __init__(self, catom: Catom, goal: Cell, max_steps: int, settings: PilotSettings) -> None:
         super().__init__(catom, goal, max_steps)
         assert catom.grid is not None
         self.settings = settings
-        self.graph = GatheredGraph(catom.grid, catom.node_id, complete=settings.gather_radius is None)
+        route = catom.route
+        section = settings.gather_region == "section" and route is not None and route.mover == catom.node_id
+        self.hops = RouteProgress(route.plan) if section and route is not None and route.plan.goal == goal else None
+        complete = settings.gather_radius is None and self.hops is None
+        self.graph = GatheredGraph(catom.grid, catom.node_id, complete=complete)
         self.route: list[Motion] = []
         self._gathering = False
         self._deadline = 0.0
+        self._new_hop = False
 
     @property
     def waiting(self) -> bool:
@@ -455,7 +505,15 @@ class GatherPilot(_Pilot):
         self._deadline = catom.clock() + self.settings.gather_timeout
         ttl = WHOLE_STRUCTURE if radius is None else radius
         relay = GATHER_REPLIES[self.settings.gather_replies]
-        catom.relay.gather(ttl, lambda got: self._gathered(got, replace, asked), relay)
+        catom.relay.gather(ttl, lambda got: self._gathered(got, replace, asked), relay, self._section())
+
+    def _section(self) -> Region | None:
+        """The region of the hop it makes now (None: the whole structure)."""
+        if self.hops is None:
+            return None
+        here, into = self.hops.link
+        mms = {here, into, *mm_neighbours(here), *mm_neighbours(into)}
+        return (self.hops.plan.first_seed, tuple(sorted(mms)))
 
     def _gathered(self, records: list[Record], replace: bool, asked: list[Cell]) -> None:
         if not self._gathering or self.outcome is not None:
@@ -466,7 +524,7 @@ class GatherPilot(_Pilot):
         catom = self.catom
         assert catom.cell is not None
         self.graph.visit(catom.cell, catom.contacts)
-        plan = self.graph.plan(catom.cell, self.goal)
+        plan = self.graph.plan(catom.cell, self.goal if self.hops is None else self.hops.local_goal)
         if plan.path is None:
             self._stop("no-path")
             return
@@ -476,12 +534,15 @@ class GatherPilot(_Pilot):
     def _next(self) -> None:
         if self.route:
             self._request(self.route[0])
-        else:  # at the frontier of a picture that a gather radius keeps partial: look further from here
-            self._gather(self.settings.gather_radius, replace=False)
+        else:  # at the frontier of a picture a gather radius or region keeps partial, or a new hop's: look from here
+            self._gather(self.settings.gather_radius, replace=self._new_hop)
+            self._new_hop = False
 
     def _moved(self, cell: Cell) -> None:
         self.graph.visit(cell, self.catom.contacts)
         self.route.pop(0)
+        if self.hops is not None and self.hops.moved(cell, self.steps):
+            self.route, self._new_hop = [], True  # the next hop: its section's picture
 
     def _refused(self, motion: Motion) -> None:
         self.graph.refuse(motion.source, motion.target)

@@ -72,7 +72,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ..messaging.admission import read_credentials
     from ..messaging.zenoh_transport import DEFAULT_LEASE_MS
     from ..policies.numpy_policy import load_policy
-    from .gather_navigator import GATHER_REPLIES, GATHER_TIMEOUT_S, METHODS, OracleWorld, PilotSettings, pilot_factory
+    from .gather_navigator import (
+        GATHER_REGIONS,
+        GATHER_REPLIES,
+        GATHER_TIMEOUT_S,
+        METHODS,
+        OracleWorld,
+        PilotSettings,
+        pilot_factory,
+    )
     from .retry import add_retry_arguments, retry_from_arguments
     from .route_repair import RouteSetup
     from .runtime import parse_ids, serve
@@ -96,6 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--gather-replies", choices=GATHER_REPLIES, default="aggregated", help="how a gather's records travel back"
     )
+    parser.add_argument("--gather-region", choices=GATHER_REGIONS, default="whole", help="what a baseline's gather covers")
     parser.add_argument("--oracle", type=Path, help="the oracle's world (JSON of OracleWorld), for --method oracle")
     parser.add_argument("--route", type=Path, help="the run's route setup (JSON: scenario and RouteSetup), for --route mm")
     args = parser.parse_args(argv)
@@ -105,7 +114,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"python -m catomnav.modules.host: stdin: {error} (the launcher passes this process's login)", file=sys.stderr)
         return EXIT_RUNTIME
     policy = load_policy(args.policy)
-    settings = PilotSettings(args.method, args.gather_radius, args.repair_radius, args.gather_timeout, args.gather_replies)
+    settings = PilotSettings(
+        args.method, args.gather_radius, args.repair_radius, args.gather_timeout, args.gather_replies, args.gather_region
+    )
     oracle = OracleWorld.from_json(json.loads(args.oracle.read_text())) if args.oracle else None
     route = json.loads(args.route.read_text()) if args.route else None
     code, report = serve(

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from ..messaging import TRANSPORTS, LossModel
-from ..modules.gather_navigator import METHODS, PilotSettings
+from ..modules.gather_navigator import GATHER_REGIONS, METHODS, PilotSettings
 from ..modules.route_repair import hop_graph_of
 from ..planner.mm_route import HopGraph, NoRouteError
 from ..planner.route_plan import ROUTES
@@ -58,6 +58,7 @@ from .launch_config import LaunchConfig
 from .launch_result import LaunchResult
 
 STARTS = ("auto", "fixed", "goals", "near")
+GATHERING = ("gather-astar", "local-repair")  # the methods that gather, once per gather region
 Progress = Callable[[int, int, str], None]  # (runs done, runs in all, what runs now)
 
 
@@ -88,6 +89,7 @@ class CompareConfig:
     loss: float = 0.0  # fraction of module-to-module messages lost
     world_loss: float = 0.0  # ... of messages between the world and the Catoms
     route: str = "direct"  # how the learned firmware is guided (``ROUTES``)
+    gather_regions: tuple[str, ...] = ("whole",)  # what the gather baselines' gathers cover; "section" needs route "mm"
 
     def __post_init__(self) -> None:
         checks = [
@@ -101,13 +103,22 @@ class CompareConfig:
             (self.transport in TRANSPORTS, f"transport must be one of {', '.join(TRANSPORTS)}"),
             (self.processes is None or self.transport == "zenoh", "processes go with the zenoh transport"),
             (self.route in ROUTES, f"route must be one of {', '.join(ROUTES)}"),
+            (
+                bool(self.gather_regions) and set(self.gather_regions) <= set(GATHER_REGIONS),
+                f"gather regions must be among {', '.join(GATHER_REGIONS)}",
+            ),
+            ("section" not in self.gather_regions or self.route == "mm", "a gather per section goes with route mm"),
         ]
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
         self.launch_config(self.methods[0], self.scenarios[0])  # the launcher's and the pilot's own checks
 
-    def launch_config(self, method: str, scenario: str) -> LaunchConfig:
+    def variants(self) -> list[tuple[str, str | None]]:
+        """Every method to run, with its gather region (the gather baselines once per region, the others once)."""
+        return [(m, r) for m in self.methods for r in (self.gather_regions if m in GATHERING else (None,))]
+
+    def launch_config(self, method: str, scenario: str, region: str | None = None) -> LaunchConfig:
         return LaunchConfig(
             scenario=scenario,
             policy=self.policy,
@@ -119,14 +130,21 @@ class CompareConfig:
             seed=self.seed,
             max_steps=self.max_steps,
             timeout=self.timeout,
-            pilot=PilotSettings(method, self.gather_radius, self.repair_radius, gather_replies=self.gather_replies),
+            pilot=PilotSettings(
+                method,
+                self.gather_radius,
+                self.repair_radius,
+                gather_replies=self.gather_replies,
+                gather_region=region or "whole",
+            ),
             loss=LossModel(self.loss, self.world_loss, self.seed),
-            route=self.route_of(method),
+            route=self.route_of(method, region),
         )
 
-    def route_of(self, method: str) -> str:
-        """The route ``method`` follows: the learned firmware's is ``route``; the baselines plan on their own."""
-        return self.route if method == "rl" else "direct"
+    def route_of(self, method: str, region: str | None = None) -> str:
+        """The route ``method`` follows: the learned firmware's is ``route``, a gather per section's too; the other
+        baselines plan the whole way."""
+        return self.route if method == "rl" or region == "section" else "direct"
 
     def loss_for(self, episode: int) -> LossModel:
         """The loss model of episode number ``episode`` (its own seed, so episodes do not lose alike)."""
@@ -190,13 +208,7 @@ def _mean(values: Sequence[float]) -> float | None:
 
 
 def summarise(
-    scenario: str,
-    catoms: int,
-    method: str,
-    faults: int,
-    results: Sequence[LaunchResult],
-    unreachable: int,
-    route: str = "direct",
+    scenario: str, catoms: int, method: str, faults: int, results: Sequence[LaunchResult], unreachable: int
 ) -> dict[str, Any]:
     """One row of the table (see the module docstring); ``messages_per_motion`` is over all motions made."""
     m2m = [r.messages["module_to_module"] for r in results]
@@ -206,7 +218,6 @@ def summarise(
         "scenario": scenario,
         "catoms": catoms,
         "method": method,
-        "route": route,
         "faults": faults,
         "episodes": len(results),
         "unreachable": unreachable,
@@ -242,24 +253,21 @@ def run_compare(config: CompareConfig, progress: Progress | None = None, policy:
         scenario = get_scenario(name)
         env = NavigationEnv(scenario, start=config.start_mode(name), max_steps=config.max_steps)
         plan.append((scenario, {count: compare_episodes(env, config, count) for count in config.faults}))
-    total = sum(len(episodes) for _, by_count in plan for episodes, _ in by_count.values()) * len(config.methods)
+    total = sum(len(episodes) for _, by_count in plan for episodes, _ in by_count.values()) * len(config.variants())
     rows, done = [], 0
     for scenario, by_count in plan:  # over Zenoh, each run opens its own hub, closed to the others
         for count, (episodes, unreachable) in by_count.items():
-            for method in config.methods:
-                launch = config.launch_config(method, scenario.name)
+            for method, region in config.variants():
+                launch = config.launch_config(method, scenario.name, region)
                 results = []
                 for k, episode in enumerate(episodes):
                     if progress:
-                        progress(done, total, f"{scenario.name}, {count} fault(s), {method}")
+                        progress(done, total, f"{scenario.name}, {count} fault(s), {method}{f' ({region})' if region else ''}")
                     run = replace(launch, loss=config.loss_for(k)) if launch.loss.active else launch
                     results.append(Launcher(run, episode=episode, policy=policy).run())
                     done += 1
-                rows.append(
-                    summarise(
-                        scenario.name, len(scenario.base_world), method, count, results, unreachable, config.route_of(method)
-                    )
-                )
+                row = summarise(scenario.name, len(scenario.base_world), method, count, results, unreachable)
+                rows.append({**row, "route": config.route_of(method, region), "gather_region": region})
     return {
         "scenarios": list(config.scenarios),
         "methods": list(config.methods),
@@ -270,6 +278,7 @@ def run_compare(config: CompareConfig, progress: Progress | None = None, policy:
         "seed": config.seed,
         "gather_replies": config.gather_replies,
         "route": config.route,
+        "gather_regions": list(config.gather_regions),
         "loss": config.loss,
         "world_loss": config.world_loss,
         "rows": rows,

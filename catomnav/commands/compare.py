@@ -25,7 +25,7 @@ from ..console import (
 )
 from ..console import progress as progress_bar
 from ..messaging import TRANSPORTS
-from ..modules.gather_navigator import GATHER_REPLIES, METHODS, WHOLE_STRUCTURE
+from ..modules.gather_navigator import GATHER_REGIONS, GATHER_REPLIES, METHODS, WHOLE_STRUCTURE
 from ..planner.route_plan import ROUTES
 from ..policies.numpy_policy import PolicyFileError, load_policy
 from ..runners.compare import STARTS, CompareConfig, run_compare
@@ -54,6 +54,16 @@ def _methods(text: str) -> list[str]:
     if unknown or not methods:
         raise argparse.ArgumentTypeError(f"unknown method(s) {', '.join(unknown) or text!r}; known: {', '.join(METHODS)}")
     return methods
+
+
+def _regions(text: str) -> list[str]:
+    regions = _names(text)
+    unknown = [r for r in regions if r not in GATHER_REGIONS]
+    if unknown or not regions:
+        raise argparse.ArgumentTypeError(
+            f"unknown gather region(s) {', '.join(unknown) or text!r}; known: {', '.join(GATHER_REGIONS)}"
+        )
+    return regions
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -100,6 +110,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="direct",
         help="the learned firmware towards the goal (direct, default) or hop by hop along the planner's meta-module"
         " route (mm: scaffolds only; start/goal pairs no route of lone-Catom hops joins count apart)",
+    )
+    p.add_argument(
+        "--gather-region",
+        type=_regions,
+        default=["whole"],
+        metavar="R[,R]",
+        help="what the gather baselines gather: the whole structure (whole, default), or per hop the hop's section, its"
+        " two meta-modules and their 6-neighbours (section: with --route mm); section,whole runs both",
     )
     p.add_argument("--transport", choices=TRANSPORTS, default="memory", help="memory (default) or zenoh")
     p.add_argument(
@@ -155,6 +173,7 @@ def config_of(args: argparse.Namespace) -> CompareConfig:
             loss=args.loss,
             world_loss=args.world_loss,
             route=args.route,
+            gather_regions=tuple(args.gather_region),
         )
 
 
@@ -190,6 +209,13 @@ def _cell(value: Any, digits: int = 1) -> str | None:
     return None if value is None else f"{value:.{digits}f}"
 
 
+def _method(row: dict[str, Any]) -> str:
+    """The method of a row, with its route and gather region when they are not the default."""
+    extra = [f"route {row['route']}"] if row.get("route", "direct") != "direct" else []
+    extra += [f"{row['gather_region']} gather"] if row.get("gather_region") not in (None, "whole") else []
+    return f"{row['method']} ({', '.join(extra)})" if extra else row["method"]
+
+
 def print_table(rows: list[dict[str, Any]]) -> None:
     """One line per method and fault level, with its messages against the learned firmware's (x rl)."""
     rl = {(r["scenario"], r["faults"]): r["mean_messages"] for r in rows if r["method"] == "rl"}
@@ -201,7 +227,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
             (
                 r["scenario"],
                 r["faults"],
-                r["method"] if r.get("route", "direct") == "direct" else f"{r['method']}, route {r['route']}",
+                _method(r),
                 f"{r['episodes']} (+{r['unreachable']})",
                 None if r["success_rate"] is None else f"{r['success_rate']:.1%}",
                 _cell(r["mean_motions"], 2),

@@ -57,6 +57,7 @@ EXPECTED_KINDS = {
     "CoordinateBack",
     "HopClosed",
     "RouteUpdate",
+    "RegionGatherRequest",
 }
 
 
