@@ -21,6 +21,7 @@ BENCHMARKS = [
     "reconfigure",
     "reconfigure_scenarios",
     "scale",
+    "route_scale",
 ]
 
 

@@ -34,7 +34,7 @@ loss their counts, too, depend on the order of arrival over Zenoh (see docs/mess
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -232,6 +232,13 @@ def summarise(
         "dropped": _sum_tables(r.messages["dropped"] for r in results),
         "retries": _sum_tables(r.messages["retries"] for r in results),
     }
+
+
+def row_label(row: Mapping[str, Any]) -> str:
+    """A row's method, with its route and gather region when they are not the default (``rl (route mm)``)."""
+    extra = [f"route {row['route']}"] if row.get("route", "direct") != "direct" else []
+    extra += [f"{row['gather_region']} gather"] if row.get("gather_region") not in (None, "whole") else []
+    return f"{row['method']} ({', '.join(extra)})" if extra else str(row["method"])
 
 
 def _sum_tables(tables: Iterable[dict[str, int]]) -> dict[str, int]:

@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from ..sim.output_files import atomic_output
+from .compare import row_label
 
 
 def _pyplot():
@@ -72,7 +73,7 @@ def plot_compare(rows: Sequence[Mapping[str, Any]], out: str | os.PathLike[str],
     scenarios, against the number of Catoms of the scaffold (at the lowest fault level)."""
     plt = _pyplot()
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
-    methods = list(dict.fromkeys(r["method"] for r in rows))
+    methods = list(dict.fromkeys(row_label(r) for r in rows))
     styles = dict(zip(methods, ["-o", "--s", ":^", "-.D", "-v", "--x"], strict=False))
     lines = 2 if len(scenarios) > 1 else 1
     fig, axes = plt.subplots(lines, 2, figsize=(9.5, 3.9 * lines), dpi=110, squeeze=False)
@@ -82,7 +83,7 @@ def plot_compare(rows: Sequence[Mapping[str, Any]], out: str | os.PathLike[str],
         panels.append(("catoms", [r for r in rows if r["faults"] == lowest], f"Catoms in the scaffold ({lowest} faults)"))
     for (x, chosen, xlabel), (messages, success) in zip(panels, axes, strict=True):
         for method in methods:
-            mine = sorted((r[x], r["mean_messages"], r["success_rate"]) for r in chosen if r["method"] == method)
+            mine = sorted((r[x], r["mean_messages"], r["success_rate"]) for r in chosen if row_label(r) == method)
             messages.plot([p[0] for p in mine], [p[1] for p in mine], styles[method], ms=4, label=method)
             success.plot([p[0] for p in mine], [p[2] for p in mine], styles[method], ms=4, label=method)
         messages.set_ylabel("module-to-module messages / navigation")

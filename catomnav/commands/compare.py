@@ -28,7 +28,7 @@ from ..messaging import TRANSPORTS
 from ..modules.gather_navigator import GATHER_REGIONS, GATHER_REPLIES, METHODS, WHOLE_STRUCTURE
 from ..planner.route_plan import ROUTES
 from ..policies.numpy_policy import PolicyFileError, load_policy
-from ..runners.compare import STARTS, CompareConfig, run_compare
+from ..runners.compare import STARTS, CompareConfig, row_label, run_compare
 from ..runners.launch import LaunchError
 from ..sim.observation import LayoutMismatchError
 from ..sim.scenarios import get_scenario
@@ -209,13 +209,6 @@ def _cell(value: Any, digits: int = 1) -> str | None:
     return None if value is None else f"{value:.{digits}f}"
 
 
-def _method(row: dict[str, Any]) -> str:
-    """The method of a row, with its route and gather region when they are not the default."""
-    extra = [f"route {row['route']}"] if row.get("route", "direct") != "direct" else []
-    extra += [f"{row['gather_region']} gather"] if row.get("gather_region") not in (None, "whole") else []
-    return f"{row['method']} ({', '.join(extra)})" if extra else row["method"]
-
-
 def print_table(rows: list[dict[str, Any]]) -> None:
     """One line per method and fault level, with its messages against the learned firmware's (x rl)."""
     rl = {(r["scenario"], r["faults"]): r["mean_messages"] for r in rows if r["method"] == "rl"}
@@ -227,7 +220,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
             (
                 r["scenario"],
                 r["faults"],
-                _method(r),
+                row_label(r),
                 f"{r['episodes']} (+{r['unreachable']})",
                 None if r["success_rate"] is None else f"{r['success_rate']:.1%}",
                 _cell(r["mean_motions"], 2),
