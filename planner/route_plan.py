@@ -174,7 +174,10 @@ class RouteProgress:
 
     def patient(self, steps: int) -> bool:
         """Whether, at ``steps`` attempts, the Catom still has a local goal: the current one, or the hop's next cell
-        once the current one has outlived its patience. False when the hop has none left: :attr:`closed`."""
+        once the current one has outlived its patience. False when the hop has none left: :attr:`closed`. Within
+        one MM (start and goal in the same one) there is no hop to close: it goes on until the step limit."""
+        if self.here == self.current.mm:
+            return True
         while steps - self.since >= self.settings.patience(self.current):
             if self.choice + 1 >= len(self.current.cells):
                 self.closed = self.link
