@@ -1,13 +1,15 @@
-"""A Catom's route plan, hop by hop, and its progress along it: what the firmware and the evaluation both follow.
+"""A Catom's route plan, hop by hop, and its progress along it: what the firmware follows.
 
 The route planner (:class:`~catomnav.planner.mm_route.HopGraph`) turns a start and a goal into the
 MMs to pass through. The plan handed to the Catom before the run is that route as hops: for each,
 the MM it leads into and the cells to aim at there (the MM's entry cell first, then other cells of
 that MM to try if a fault closes the entry; the final goal alone on the last hop), its planned length
 in motions, and the scaffold's tiling (the seed cell of MM (0, 0, 0)), so that the Catom's own cell
-tells it which MM it is in. :class:`RouteProgress` is the one definition of "which local goal now":
-the hop is made as soon as the Catom stands in a cell of a later hop's MM (the furthest one counts),
-never by reaching the final goal's MM (the episode ends at the goal itself).
+tells it which MM it is in. :class:`RouteProgress` says which local goal it aims at now: the hop is
+made as soon as the Catom stands in a cell of a later hop's MM (the furthest one counts), never by
+reaching the final goal's MM (the episode ends at the goal itself). Its local goals are
+``HopGraph.local_goals`` and its hops are made where ``HopGraph.arrived`` says, so that without
+faults the firmware makes the hops ``evaluate --route mm`` makes (``tests/modules/test_route_launch.py``).
 """
 
 from __future__ import annotations
