@@ -225,6 +225,9 @@ class GatherRelay:
     def on_request(self, msg: GatherRequest | RegionGatherRequest) -> None:
         if self.catom.cell is None:
             return  # not started: it knows nothing to tell
+        if isinstance(msg, RegionGatherRequest) and msg.first_seed[2] & 1:
+            self.catom.drop(DropReason.CONTRADICTS)  # no tiling has its MM (0, 0, 0) seed on an odd layer
+            return
         wave = self._waves.get(msg.origin)
         if wave is not None and wave.request_id == msg.request_id:
             if msg.sender == wave.parent:  # asked again: its request or this reply was lost
