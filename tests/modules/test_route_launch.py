@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from catomnav.messaging import DropReason, HopClosed, MemoryTransport, RouteUpdate
+from catomnav.modules.gather_navigator import PilotSettings
 from catomnav.modules.route_repair import RoutePlanner, RouteSetup, hop_graph_of, plan_entries, plan_of_entries
 from catomnav.planner.route_plan import RoutePlan, RouteSettings, plan_route
 from catomnav.policies.evaluation import PolicyAgent, episode_options, run_episode
@@ -132,3 +133,15 @@ def test_a_route_plan_survives_json_and_the_wire() -> None:
 def test_route_settings_out_of_range_are_refused(field: str, value: float) -> None:
     with pytest.raises(ValueError, match="route"):
         RouteSettings(**{field: value})
+
+
+def test_a_gather_per_section_counts_the_same_in_memory_and_over_zenoh(policy: NumpyPolicy) -> None:
+    """The gather baseline hop by hop: only region gathers, aggregated, so the count does not depend on arrival order."""
+    pilot = PilotSettings("gather-astar", gather_region="section")
+    config = LaunchConfig(scenario="scaffold-3x3x3", transport="memory", route="mm", max_steps=100, seed=2, pilot=pilot)
+    memory = launch(config, policy)
+    zenoh = launch(replace(config, transport="zenoh", processes=2), policy)
+    by_kind = memory.messages["by_kind"]
+    assert memory.success and by_kind["RegionGatherRequest"] > 0 and "GatherRequest" not in by_kind
+    assert zenoh.path == memory.path and zenoh.messages["by_kind"] == by_kind
+    assert zenoh.messages["module_to_module"] == memory.messages["module_to_module"]
