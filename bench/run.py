@@ -23,6 +23,7 @@ BENCHMARKS = [
     "reconfigure_scenarios",
     "reconfigure_faults",
     "scale",
+    "route_scale",
 ]
 
 

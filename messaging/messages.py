@@ -371,9 +371,62 @@ class CoordinateBack(Message):
     step: StepField
 
 
+MAX_ROUTE_ENTRIES = 4096  # (MM, cell, motions) entries of one route: a few cells per hop across a large scaffold
+RouteEntries = Annotated[
+    tuple[tuple[Cell, Cell, int], ...], wire.ListOf(wire.Struct(wire.CELL, wire.CELL, wire.U16), MAX_ROUTE_ENTRIES)
+]
+
+
 @register
 @dataclass(frozen=True, slots=True)
 class HopClosed(Message):
+    """Hop-by-hop navigation: the mover tells the route planner that the hop from MM ``here`` into MM ``into``
+    is closed (no cell of ``into`` it tried could be reached) and asks for a route from ``here`` avoiding it."""
+
+    KIND = 27
+    TRAFFIC = Traffic.MODULE
+    seq: Seq
+    here: CellField  # MM coordinates, three small ints like a cell's
+    into: CellField
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class RouteUpdate(Message):
+    """The route planner's answer to ``HopClosed`` ``seq``: the new plan from MM ``origin`` as ``(mm, cell, motions)``
+    entries, consecutive entries of one MM being one hop's cells to try (its entry cell first, the goal alone on
+    the last hop); no entries: no route avoids the hops reported closed."""
+
+    KIND = 28
+    TRAFFIC = Traffic.MODULE
+    seq: Seq
+    origin: CellField
+    entries: RouteEntries
+
+
+MAX_REGION = 32  # MMs of one region gather: a hop's section is its two MMs and their 6-neighbours (12 at most)
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class RegionGatherRequest(Message):
+    """Gather-graph baseline, hop by hop: a ``GatherRequest`` relayed only to the Catoms whose cell lies in one of the
+    ``region``'s MMs (coordinates on the tiling whose MM (0, 0, 0) has its seed at ``first_seed``); answered by
+    ``GatherReply`` as a ``GatherRequest`` is."""
+
+    KIND = 29
+    TRAFFIC = Traffic.MODULE
+    origin: NodeId
+    request_id: Seq
+    ttl: Ttl
+    relay: Annotated[Relay, wire.EnumCode(Relay)]
+    first_seed: CellField
+    region: Annotated[tuple[Cell, ...], wire.ListOf(wire.CELL, MAX_REGION)]
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class HopBlocked(Message):
     """A unit's Catom to its leader: the hop of ``step`` is closed to it, for ``reason``."""
 
     KIND = 40

@@ -20,6 +20,11 @@ the echo tree, see ``catomnav.modules.gather_navigator``) and the rounds (not me
 Message counts do not depend on it, unless the gather's records travel one by one
 (``gather_replies="per-record"``: one message per record and hop, so the tree decides the count).
 
+With ``route="mm"`` the learned firmware navigates hop by hop along the planner's meta-module route
+(handed over before the run; see ``catomnav.modules.route_repair``), and episodes whose start and goal
+no route of lone-Catom hops joins (on the structure as built) are counted apart as unreachable; the
+baselines plan as without a route (each row says its ``route``).
+
 With ``loss``/``world_loss`` every run loses messages on purpose, episode ``k`` of a fault level with
 the loss seed drawn from ``(seed, k)``; the rows then also give the messages dropped (by reason) and
 sent again (by kind), summed over the row's runs. The gather baselines' retries are timed, so under
@@ -29,14 +34,17 @@ loss their counts, too, depend on the order of arrival over Zenoh (see docs/mess
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from ..messaging import TRANSPORTS, LossModel
-from ..modules.gather_navigator import METHODS, PilotSettings
+from ..modules.gather_navigator import GATHER_REGIONS, METHODS, PilotSettings
+from ..modules.route_repair import hop_graph_of
+from ..planner.mm_route import HopGraph, NoRouteError
+from ..planner.route_plan import ROUTES
 from ..policies.evaluation import episode_options
 from ..policies.numpy_policy import DEFAULT_POLICY, NumpyPolicy, load_policy
 from ..sim.fault_model import PROTOCOLS, FaultModel, FaultSchedule
@@ -50,6 +58,7 @@ from .launch_config import LaunchConfig
 from .launch_result import LaunchResult
 
 STARTS = ("auto", "fixed", "goals", "near")
+GATHERING = ("gather-astar", "local-repair")  # the methods that gather, once per gather region
 Progress = Callable[[int, int, str], None]  # (runs done, runs in all, what runs now)
 
 
@@ -79,6 +88,8 @@ class CompareConfig:
     timeout: float = 120.0
     loss: float = 0.0  # fraction of module-to-module messages lost
     world_loss: float = 0.0  # ... of messages between the world and the Catoms
+    route: str = "direct"  # how the learned firmware is guided (``ROUTES``)
+    gather_regions: tuple[str, ...] = ("whole",)  # what the gather baselines' gathers cover; "section" needs route "mm"
 
     def __post_init__(self) -> None:
         checks = [
@@ -91,13 +102,23 @@ class CompareConfig:
             (self.episodes is None or self.episodes >= 1, "episodes must be at least 1"),
             (self.transport in TRANSPORTS, f"transport must be one of {', '.join(TRANSPORTS)}"),
             (self.processes is None or self.transport == "zenoh", "processes go with the zenoh transport"),
+            (self.route in ROUTES, f"route must be one of {', '.join(ROUTES)}"),
+            (
+                bool(self.gather_regions) and set(self.gather_regions) <= set(GATHER_REGIONS),
+                f"gather regions must be among {', '.join(GATHER_REGIONS)}",
+            ),
+            ("section" not in self.gather_regions or self.route == "mm", "a gather per section goes with route mm"),
         ]
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
         self.launch_config(self.methods[0], self.scenarios[0])  # the launcher's and the pilot's own checks
 
-    def launch_config(self, method: str, scenario: str) -> LaunchConfig:
+    def variants(self) -> list[tuple[str, str | None]]:
+        """Every method to run, with its gather region (the gather baselines once per region, the others once)."""
+        return [(m, r) for m in self.methods for r in (self.gather_regions if m in GATHERING else (None,))]
+
+    def launch_config(self, method: str, scenario: str, region: str | None = None) -> LaunchConfig:
         return LaunchConfig(
             scenario=scenario,
             policy=self.policy,
@@ -109,9 +130,21 @@ class CompareConfig:
             seed=self.seed,
             max_steps=self.max_steps,
             timeout=self.timeout,
-            pilot=PilotSettings(method, self.gather_radius, self.repair_radius, gather_replies=self.gather_replies),
+            pilot=PilotSettings(
+                method,
+                self.gather_radius,
+                self.repair_radius,
+                gather_replies=self.gather_replies,
+                gather_region=region or "whole",
+            ),
             loss=LossModel(self.loss, self.world_loss, self.seed),
+            route=self.route_of(method, region),
         )
+
+    def route_of(self, method: str, region: str | None = None) -> str:
+        """The route ``method`` follows: the learned firmware's is ``route``, a gather per section's too; the other
+        baselines plan the whole way."""
+        return self.route if method == "rl" or region == "section" else "direct"
 
     def loss_for(self, episode: int) -> LossModel:
         """The loss model of episode number ``episode`` (its own seed, so episodes do not lose alike)."""
@@ -146,6 +179,7 @@ def compare_episodes(env: NavigationEnv, config: CompareConfig, count: int) -> t
     draws = np.random.default_rng([config.seed, count])
     model = FaultModel(count, config.kind, config.protocol, config.mid_episode) if count else None
     episodes, unreachable = [], 0
+    hops = hop_graph_of(env.scenario.name) if config.route == "mm" else None
     for k in range(config.episodes or len(env.goals)):
         goal = env.goals[k % len(env.goals)]
         if config.start == "near":
@@ -153,11 +187,20 @@ def compare_episodes(env: NavigationEnv, config: CompareConfig, count: int) -> t
         else:
             start = tuple(episode_options(env, goal, pairs).get("start", env.scenario.start))
         schedule = model.sample(draws, env.graph, start, goal) if model else FaultSchedule()  # type: ignore[arg-type]
-        if env.graph.distance(start, goal, schedule.all) is None:  # type: ignore[arg-type]
+        if env.graph.distance(start, goal, schedule.all) is None or (hops is not None and not _routed(hops, start, goal)):  # type: ignore[arg-type]
             unreachable += 1
             continue
         episodes.append(Episode(env.scenario, goal, schedule.initial, schedule.appearing, start))  # type: ignore[arg-type]
     return episodes, unreachable
+
+
+def _routed(hops: HopGraph, start: Cell, goal: Cell) -> bool:
+    """Whether a route of lone-Catom hops joins ``start`` to ``goal`` on the structure as built."""
+    try:
+        hops.local_goals(start, goal)
+    except NoRouteError:
+        return False
+    return True
 
 
 def _mean(values: Sequence[float]) -> float | None:
@@ -185,9 +228,17 @@ def summarise(
         "mean_rounds": None if None in rounds else _mean(rounds),  # type: ignore[arg-type]
         "messages_per_motion": round(sum(m2m) / motions, 4) if motions else None,
         "outcomes": dict(sorted(Counter(r.reason for r in results).items())),
+        "route_repairs": sum(r.messages["by_kind"].get("HopClosed", 0) for r in results),
         "dropped": _sum_tables(r.messages["dropped"] for r in results),
         "retries": _sum_tables(r.messages["retries"] for r in results),
     }
+
+
+def row_label(row: Mapping[str, Any]) -> str:
+    """A row's method, with its route and gather region when they are not the default (``rl (route mm)``)."""
+    extra = [f"route {row['route']}"] if row.get("route", "direct") != "direct" else []
+    extra += [f"{row['gather_region']} gather"] if row.get("gather_region") not in (None, "whole") else []
+    return f"{row['method']} ({', '.join(extra)})" if extra else str(row["method"])
 
 
 def _sum_tables(tables: Iterable[dict[str, int]]) -> dict[str, int]:
@@ -209,20 +260,21 @@ def run_compare(config: CompareConfig, progress: Progress | None = None, policy:
         scenario = get_scenario(name)
         env = NavigationEnv(scenario, start=config.start_mode(name), max_steps=config.max_steps)
         plan.append((scenario, {count: compare_episodes(env, config, count) for count in config.faults}))
-    total = sum(len(episodes) for _, by_count in plan for episodes, _ in by_count.values()) * len(config.methods)
+    total = sum(len(episodes) for _, by_count in plan for episodes, _ in by_count.values()) * len(config.variants())
     rows, done = [], 0
     for scenario, by_count in plan:  # over Zenoh, each run opens its own hub, closed to the others
         for count, (episodes, unreachable) in by_count.items():
-            for method in config.methods:
-                launch = config.launch_config(method, scenario.name)
+            for method, region in config.variants():
+                launch = config.launch_config(method, scenario.name, region)
                 results = []
                 for k, episode in enumerate(episodes):
                     if progress:
-                        progress(done, total, f"{scenario.name}, {count} fault(s), {method}")
+                        progress(done, total, f"{scenario.name}, {count} fault(s), {method}{f' ({region})' if region else ''}")
                     run = replace(launch, loss=config.loss_for(k)) if launch.loss.active else launch
                     results.append(Launcher(run, episode=episode, policy=policy).run())
                     done += 1
-                rows.append(summarise(scenario.name, len(scenario.base_world), method, count, results, unreachable))
+                row = summarise(scenario.name, len(scenario.base_world), method, count, results, unreachable)
+                rows.append({**row, "route": config.route_of(method, region), "gather_region": region})
     return {
         "scenarios": list(config.scenarios),
         "methods": list(config.methods),
@@ -232,6 +284,8 @@ def run_compare(config: CompareConfig, progress: Progress | None = None, policy:
         "transport": config.transport,
         "seed": config.seed,
         "gather_replies": config.gather_replies,
+        "route": config.route,
+        "gather_regions": list(config.gather_regions),
         "loss": config.loss,
         "world_loss": config.world_loss,
         "rows": rows,

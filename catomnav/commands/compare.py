@@ -28,9 +28,10 @@ from ..console import (
 )
 from ..console import progress as progress_bar
 from ..messaging import TRANSPORTS
-from ..modules.gather_navigator import GATHER_REPLIES, METHODS, WHOLE_STRUCTURE
+from ..modules.gather_navigator import GATHER_REGIONS, GATHER_REPLIES, METHODS, WHOLE_STRUCTURE
+from ..planner.route_plan import ROUTES
 from ..policies.numpy_policy import PolicyFileError, load_policy
-from ..runners.compare import STARTS, CompareConfig, run_compare
+from ..runners.compare import STARTS, CompareConfig, row_label, run_compare
 from ..runners.launch import LaunchError
 from ..sim.observation import LayoutMismatchError
 from ..sim.scenarios import get_scenario
@@ -56,6 +57,16 @@ def _methods(text: str) -> list[str]:
     if unknown or not methods:
         raise argparse.ArgumentTypeError(f"unknown method(s) {', '.join(unknown) or text!r}; known: {', '.join(METHODS)}")
     return methods
+
+
+def _regions(text: str) -> list[str]:
+    regions = _names(text)
+    unknown = [r for r in regions if r not in GATHER_REGIONS]
+    if unknown or not regions:
+        raise argparse.ArgumentTypeError(
+            f"unknown gather region(s) {', '.join(unknown) or text!r}; known: {', '.join(GATHER_REGIONS)}"
+        )
+    return regions
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -95,6 +106,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the scenario's start (fixed), random starts among its goals (goals), a random one of the goals nearest"
         " the goal (near: navigations of the same length on every size), or auto: fixed for paper-3mm, goals for"
         " generated scaffolds (default)",
+    )
+    p.add_argument(
+        "--route",
+        choices=ROUTES,
+        default="direct",
+        help="the learned firmware towards the goal (direct, default) or hop by hop along the planner's meta-module"
+        " route (mm: scaffolds only; start/goal pairs no route of lone-Catom hops joins count apart)",
+    )
+    p.add_argument(
+        "--gather-region",
+        type=_regions,
+        default=["whole"],
+        metavar="R[,R]",
+        help="what the gather baselines gather: the whole structure (whole, default), or per hop the hop's section, its"
+        " two meta-modules and their 6-neighbours (section: with --route mm); section,whole runs both",
     )
     p.add_argument("--transport", choices=TRANSPORTS, default="memory", help="memory (default) or zenoh")
     p.add_argument(
@@ -150,6 +176,8 @@ def config_of(args: argparse.Namespace) -> CompareConfig:
             timeout=args.timeout,
             loss=args.loss,
             world_loss=args.world_loss,
+            route=args.route,
+            gather_regions=tuple(args.gather_region),
         )
 
 
@@ -198,7 +226,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
             (
                 r["scenario"],
                 r["faults"],
-                r["method"],
+                row_label(r),
                 f"{r['episodes']} (+{r['unreachable']})",
                 None if r["success_rate"] is None else f"{r['success_rate']:.1%}",
                 _cell(r["mean_motions"], 2),

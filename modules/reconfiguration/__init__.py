@@ -16,7 +16,7 @@ per Catom (:mod:`.catom`, its event handlers):
   sequence, hop by hop. For each hop it finds, on the occupancy of the moment, which cells the
   unit's Catoms take and in which order (:mod:`catomnav.planner.placement_search`), tells each
   Catom its next cell (``Coordinate``, with a typed :class:`~.step.Step`) and hears when it got
-  there (``CoordinateBack``); a Catom that cannot get past a fault tells it (``HopClosed``, after
+  there (``CoordinateBack``); a Catom that cannot get past a fault tells it (``HopBlocked``, after
   ``closed_looks`` looks), and it stops the unit and tells the keeper the closed MM link;
 * every **unit Catom** walks the legs it is told (:mod:`.leg`), one rotation per round, with the
   learned policy (``rl``: its own local view from ``NeighbourQuery``, asked where it has a choice

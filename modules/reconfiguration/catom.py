@@ -18,7 +18,7 @@ from ...messaging import (
     CoordinateBack,
     DenyReason,
     DropReason,
-    HopClosed,
+    HopBlocked,
     Level,
     LightGrant,
     LightRelease,
@@ -90,7 +90,7 @@ class ReconfigurationCatom(Catom):
                 LightRequest: self.on_light_request,
                 LightGrant: self.on_light_grant,
                 LightRelease: self.on_light_release,
-                HopClosed: self.on_hop_closed,
+                HopBlocked: self.on_hop_blocked,
                 LinkClosed: self.on_link_closed,
             }
         )
@@ -185,7 +185,7 @@ class ReconfigurationCatom(Catom):
             return
         self.keeper.on_link_closed(msg)
 
-    def on_hop_closed(self, msg: HopClosed) -> None:
+    def on_hop_blocked(self, msg: HopBlocked) -> None:
         if self.leader is None or self.setup.unit_of.get(msg.sender) != self.unit:
             return
         self._hop_closed(msg.step)
@@ -196,7 +196,7 @@ class ReconfigurationCatom(Catom):
         if not 0 <= segment.a < segment.b <= n_hops:
             self.drop(DropReason.CONTRADICTS)
             return
-        self._act(self.leader.on_hop_closed(step))
+        self._act(self.leader.on_hop_blocked(step))
 
     def _close_hop(self, leg: Leg) -> None:
         """Refused for a fault and still short of its cell ``closed_looks`` looks later: the hop is closed to it."""
@@ -208,7 +208,7 @@ class ReconfigurationCatom(Catom):
         if leader == self.node_id:
             self._hop_closed(leg.step)
         else:
-            self._send(HopClosed(leg.step, ClosedReason.NO_WAY, **self.endpoint.envelope(leader)))
+            self._send(HopBlocked(leg.step, ClosedReason.NO_WAY, **self.endpoint.envelope(leader)))
 
     def _from_its_leader(self, msg: LightRequest | LightRelease | LinkClosed) -> bool:
         """A light message names a unit of the plan and comes from that unit's leader; others are dropped."""

@@ -56,6 +56,9 @@ EXPECTED_KINDS = {
     "Coordinate",
     "CoordinateBack",
     "HopClosed",
+    "RouteUpdate",
+    "RegionGatherRequest",
+    "HopBlocked",
     "LinkClosed",
 }
 

@@ -61,7 +61,7 @@ def test_faults_off_the_units_way_change_nothing_and_need_no_replan():
     result = run_reconfiguration(ReconfigureConfig(scenario="tower-to-row", faults=2, seed=1))
     data = result.to_json()
     assert data["success"] and data["target_reachable"] and data["replans"] == 0 and data["closed_links"] == []
-    assert "LinkClosed" not in data["messages"]["by_kind"] and "HopClosed" not in data["messages"]["by_kind"]
+    assert "LinkClosed" not in data["messages"]["by_kind"] and "HopBlocked" not in data["messages"]["by_kind"]
     assert all(f["appeared"] == 0 and f["met"] is None for f in data["fault_log"])
 
 
@@ -162,13 +162,13 @@ def test_a_link_closed_not_from_the_unit_s_leader_or_for_no_hop_of_its_path_is_d
 
 
 def test_a_closed_hop_gives_the_same_end_and_counts_over_zenoh_as_in_memory():
-    # a unit Catom (not its leader) finds the hop closed: HopClosed and LinkClosed both cross the transport
+    # a unit Catom (not its leader) finds the hop closed: HopBlocked and LinkClosed both cross the transport
     ends = {}
     for transport in ("memory", "zenoh"):
         config = ReconfigureConfig(scenario="tower-to-row", method="rl", faults=3, kind="module", seed=0, transport=transport)
         data = run_reconfiguration(config).to_json()
         messages = data["messages"]
         ends[transport] = (data["time_steps"], data["motions"], messages["total"], messages["bytes"], data["replan_log"])
-        assert messages["by_kind"]["HopClosed"] == 1 and messages["by_kind"]["LinkClosed"] == 1
+        assert messages["by_kind"]["HopBlocked"] == 1 and messages["by_kind"]["LinkClosed"] == 1
         assert not data["target_reachable"] and data["stall"] is None
     assert ends["memory"] == ends["zenoh"]
