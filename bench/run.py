@@ -15,6 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 BENCHMARKS = [
     "sim_core",
+    "messaging",
     "navigation_env",
     "launch",
     "multi_agent",

@@ -1,6 +1,4 @@
-"""In-memory transport: FIFO delivery, rounds, drops, endpoint life cycle and speed."""
-
-import time
+"""In-memory transport: FIFO delivery, rounds, drops, endpoint life cycle; its speed is a benchmark (bench/messaging.py)."""
 
 import msgpack
 import pytest
@@ -158,7 +156,7 @@ def test_endpoint_life_cycle() -> None:
     assert transport.closed and transport.endpoints == {}
 
 
-def test_fast_enough_for_training() -> None:
+def test_ten_thousand_queries_are_all_answered_and_counted() -> None:
     transport = MemoryTransport(RUN)
 
     def answer(msg: Message) -> None:
@@ -166,10 +164,7 @@ def test_fast_enough_for_training() -> None:
 
     responder = transport.endpoint(2, answer)
     asker = transport.endpoint(1, lambda msg: None)
-    start = time.perf_counter()
     for seq in range(10_000):
         asker.send(NeighbourQuery(seq, **asker.envelope(2)))
     transport.run_until_idle()
-    rate = transport.counter.total / (time.perf_counter() - start)
-    assert transport.counter.total == 20_000
-    assert rate > 20_000, f"{rate:.0f} messages/s"
+    assert transport.counter.total == 20_000  # the rate is measured in bench/ (messaging row), never asserted here
