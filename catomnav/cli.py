@@ -18,6 +18,7 @@ from .sim.observation import LayoutMismatchError
 from .sim.reconfiguration_scenarios import ReconfigurationError
 from .sim.scenarios import ScenarioError
 from .sim.world import WorldError
+from .viewer import ViewerError
 
 #: Errors that mean the user's input is wrong (not a bug): one line on stderr, exit code 2.
 INPUT_ERRORS = (
@@ -30,6 +31,7 @@ INPUT_ERRORS = (
     PolicyFileError,
     LayoutMismatchError,
     InputFileError,
+    ViewerError,
 )
 
 EPILOG = """exit codes:

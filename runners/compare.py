@@ -48,6 +48,7 @@ from .episode import Episode
 from .launch import Launcher
 from .launch_config import LaunchConfig
 from .launch_result import LaunchResult
+from .trace_runs import NavigationTracer
 
 STARTS = ("auto", "fixed", "goals", "near")
 Progress = Callable[[int, int, str], None]  # (runs done, runs in all, what runs now)
@@ -197,10 +198,16 @@ def _sum_tables(tables: Iterable[dict[str, int]]) -> dict[str, int]:
     return dict(sorted(total.items()))
 
 
-def run_compare(config: CompareConfig, progress: Progress | None = None, policy: NumpyPolicy | None = None) -> dict[str, Any]:
+def run_compare(
+    config: CompareConfig,
+    progress: Progress | None = None,
+    policy: NumpyPolicy | None = None,
+    tracer: NavigationTracer | None = None,
+) -> dict[str, Any]:
     """Run every method on the same episodes; the JSON of ``catomnav compare`` (``rows`` and what was run).
 
-    ``progress(done, total, what)`` is called before each run; ``policy``: ``config.policy`` already loaded.
+    ``progress(done, total, what)`` is called before each run; ``policy``: ``config.policy`` already loaded;
+    ``tracer`` traces every run, one episode after the other.
     Raises ``LaunchError`` if a run cannot complete.
     """
     policy = policy or load_policy(config.policy)
@@ -220,7 +227,7 @@ def run_compare(config: CompareConfig, progress: Progress | None = None, policy:
                     if progress:
                         progress(done, total, f"{scenario.name}, {count} fault(s), {method}")
                     run = replace(launch, loss=config.loss_for(k)) if launch.loss.active else launch
-                    results.append(Launcher(run, episode=episode, policy=policy).run())
+                    results.append(Launcher(run, episode=episode, policy=policy, tracer=tracer).run())
                     done += 1
                 rows.append(summarise(scenario.name, len(scenario.base_world), method, count, results, unreachable))
     return {

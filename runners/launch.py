@@ -52,6 +52,7 @@ from .episode import Episode, draw_episode
 from .launch_config import LaunchConfig
 from .launch_result import LaunchResult
 from .run_id import run_id
+from .trace_runs import NavigationTracer
 
 if TYPE_CHECKING:
     from ..messaging.admission import Admission, Credentials
@@ -72,7 +73,8 @@ class Launcher:
     """Runs ``config`` once. ``status`` gets one-line progress; ``on_event`` gets ``spawned``, ``ready``,
     ``motion`` and ``finished`` with this launcher (tests use it to act mid-run). Pass ``episode`` to
     run that episode instead of drawing one, ``policy`` to use a policy already loaded. Over Zenoh
-    every run has its own hub (``hub``, while it runs), closed to all but this run's Catom processes."""
+    every run has its own hub (``hub``, while it runs), closed to all but this run's Catom processes; ``tracer``
+    writes the run's trace (one step per motion attempt the world judges)."""
 
     def __init__(
         self,
@@ -82,8 +84,10 @@ class Launcher:
         on_event: Event | None = None,
         episode: Episode | None = None,
         policy: NumpyPolicy | None = None,
+        tracer: NavigationTracer | None = None,
     ) -> None:
         self.config = config
+        self.tracer = tracer
         self.hub: ZenohHub | None = None
         self.status = status or (lambda text: None)
         self.on_event = on_event or (lambda name, launcher: None)
@@ -122,7 +126,7 @@ class Launcher:
         reason = "goal" if authority.success else "step-limit" if tally.requests >= config.max_steps else "stuck"
         if not authority.success and outcomes.get(str(authority.mover)) not in (None, "goal"):
             reason = outcomes[str(authority.mover)]
-        return LaunchResult(
+        result = LaunchResult(
             scenario=episode.scenario.name,
             transport=config.transport,
             goal=episode.goal,
@@ -146,12 +150,18 @@ class Launcher:
             loss=config.loss.module,
             world_loss=config.loss.world,
         )
+        if self.tracer is not None:
+            self.tracer.end(result.to_json())
+        return result
 
     def _authority(self, transport: Transport, episode: Episode) -> WorldAuthority:
         mover, config = episode.scenario.mover, self.config
         self.authority = WorldAuthority(
             transport, episode.world(), mover, episode.goal, config.max_steps, appearing=episode.appearing
         )
+        if self.tracer is not None:
+            self.tracer.begin(config.pilot.method, config.transport, config.seed, episode, transport.counter)
+            self.authority.on_verdict = self.tracer.attempt
         return self.authority
 
     def _oracle(self, episode: Episode) -> OracleWorld | None:

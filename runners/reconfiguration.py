@@ -59,6 +59,7 @@ from ..sim.scaffold import MMCoord, Scaffold
 from ..sim.world import World
 from ..sim.world_authority import RoundAuthority, is_connected
 from .run_id import run_id
+from .trace_runs import ReconfigurationTracer
 
 FLOWS = ("spread", "edmonds-karp")  # the global flow of the plan (see ``plan_two_stage``)
 STALL_ROUNDS = 150
@@ -329,8 +330,8 @@ class Reconfiguration:
         self.faults = draw_faults(self.scaffold, self.plan, config.faults, config.kind, config.seed)
         self.policy = load_policy(config.policy) if config.method == "rl" else None
 
-    def run(self, progress: RoundProgress | None = None) -> ReconfigureResult:
-        """Carry the plan out; ``progress`` hears how it goes every ``PROGRESS_EVERY`` rounds."""
+    def run(self, progress: RoundProgress | None = None, tracer: ReconfigurationTracer | None = None) -> ReconfigureResult:
+        """Carry the plan out; ``progress`` hears how it goes every ``PROGRESS_EVERY`` rounds, ``tracer`` every round."""
         if self.plan is None:
             self.prepare()
         scenario, plan, config = self.scenario, self.plan, self.config
@@ -346,9 +347,12 @@ class Reconfiguration:
         setup = ReconfigurationSetup.of(plan, scaffold, dead, config.method, tuning=config.tuning)
         delivery = self._delivery()
         try:
-            return self._run(delivery, world, setup, began, progress)
+            result = self._run(delivery, world, setup, began, progress, tracer)
         finally:
             delivery.close()
+        if tracer is not None:
+            tracer.end(result.to_json())
+        return result
 
     def _delivery(self) -> RoundDelivery:
         run = run_id()  # the same length on both transports, so byte counts agree
@@ -364,6 +368,7 @@ class Reconfiguration:
         setup: ReconfigurationSetup,
         began: float,
         progress: RoundProgress | None,
+        tracer: ReconfigurationTracer | None,
     ) -> ReconfigureResult:
         scenario, plan, config, scaffold = self.scenario, self.plan, self.config, self.scaffold
         assert scenario is not None and plan is not None and scaffold is not None
@@ -375,6 +380,8 @@ class Reconfiguration:
             ReconfigurationCatom(delivery.transport_for(node), node, self.policy, clock, setup, sensing, cache)
             for node in sorted(authority.live)
         ]
+        if tracer is not None:
+            tracer.begin(scenario.name, config.method, config.transport, world, setup, self.faults)
         delivery.wait_ready()
         for catom in catoms:
             catom.startup()
@@ -398,7 +405,11 @@ class Reconfiguration:
                     if catom.inbox:
                         catom.on_round()
             delivery.deliver_world()
-            if authority.end_round():
+            moved = authority.end_round()
+            if tracer is not None:
+                finished = sum(leader.finished for leader in leaders)
+                tracer.round(rounds, moved, delivery.snapshot, authority.tally.denials, finished)
+            if moved:
                 sensing.version += 1
                 quiet = 0
             else:

@@ -30,7 +30,7 @@ Each repeat heard is counted ``dropped["duplicate"]``, each answer sent again as
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Collection, Iterable, Sequence
+from collections.abc import Callable, Collection, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -57,6 +57,8 @@ from .lattice import Cell, connected_without, direction_to, neighbours
 from .local_view import broken_mask, contacts_mask
 from .motion_rules import DEFAULT_RULE, motion_rules
 from .world import Motion, World, feasible_motions
+
+Verdict = Callable[[int, Motion | DenyReason, list[Fault]], None]
 
 
 @dataclass
@@ -114,6 +116,7 @@ class WorldAuthority:
         self.tally = Tally([world.cell_of(mover)])
         self._answers: dict[int, tuple[int, list[Message]]] = {}  # module -> (seq judged last, what it was told)
         self._late_hellos: Counter[int] = Counter()  # Hellos repeated since the run started, by module
+        self.on_verdict: Verdict | None = None  # hears every request judged (a trace): module, motion or denial, faults struck
         self.endpoint = transport.endpoint(WORLD_ID, self.handle)
 
     # --- what the world tells --------------------------------------------------------------
@@ -208,14 +211,19 @@ class WorldAuthority:
             if module == self.mover:
                 self.tally.denials[verdict.name] += 1
             self._answer(module, msg.seq, [MotionDeny(msg.seq, verdict, **reply)])
+            if self.on_verdict is not None:
+                self.on_verdict(module, verdict, [])
             return
         self._send(MotionGrant(msg.seq, **reply))
         self.world.apply(verdict)
+        struck = []
         if module == self.mover:
             self.tally.path.append(verdict.target)
-            for when, fault in self.appearing:
-                if when == self.tally.motions:
-                    self._strike(fault)
+            struck = [fault for when, fault in self.appearing if when == self.tally.motions]
+            for fault in struck:
+                self._strike(fault)
+        if self.on_verdict is not None:
+            self.on_verdict(module, verdict, struck)
         touched = {m for c in (verdict.source, verdict.target) for n in neighbours(c) if (m := self.world.module_at(n))}
         for other in sorted(touched & self.live - {module}):
             self._send(self._contacts(other))

@@ -13,6 +13,21 @@ from . import (
     render,
     scenario,
     train,
+    view,
 )
 
-COMMANDS = (motions, astar, scenario, render, train, finetune, evaluate, fault_curves, policy, launch, compare, reconfigure)
+COMMANDS = (
+    motions,
+    astar,
+    scenario,
+    render,
+    train,
+    finetune,
+    evaluate,
+    fault_curves,
+    policy,
+    launch,
+    compare,
+    reconfigure,
+    view,
+)

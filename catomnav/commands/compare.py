@@ -29,8 +29,10 @@ from ..modules.gather_navigator import GATHER_REPLIES, METHODS, WHOLE_STRUCTURE
 from ..policies.numpy_policy import PolicyFileError, load_policy
 from ..runners.compare import STARTS, CompareConfig, run_compare
 from ..runners.launch import LaunchError
+from ..runners.trace_runs import NavigationTracer
 from ..sim.observation import LayoutMismatchError
 from ..sim.scenarios import get_scenario
+from ..trace_option import add_trace_argument, trace_writer
 from .launch import processes_argument
 
 RADIUS = int_range(1, WHOLE_STRUCTURE - 1)  # hops of a gather
@@ -119,6 +121,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="OUT.png",
         help="write messages and success against faults (and against scaffold size)",
     )
+    add_trace_argument(p, "every run, one episode after the other,")
     p.set_defaults(run=run)
 
 
@@ -160,7 +163,8 @@ def run(args: argparse.Namespace) -> int:
             def show(done: int, total: int, what: str) -> None:
                 progress.update(task, completed=done, total=total, description=what)
 
-            data = run_compare(config, show, policy)
+            with trace_writer(args.trace) as writer:
+                data = run_compare(config, show, policy, None if writer is None else NavigationTracer(writer, "compare"))
     except LaunchError as error:
         error_line("compare", str(error))
         return EXIT_RUNTIME

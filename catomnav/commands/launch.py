@@ -34,7 +34,9 @@ from ..policies.numpy_policy import PolicyFileError
 from ..runners.launch import Launcher, LaunchError
 from ..runners.launch_config import LaunchConfig
 from ..runners.launch_result import LaunchResult
+from ..runners.trace_runs import NavigationTracer
 from ..sim.observation import LayoutMismatchError
+from ..trace_option import add_trace_argument, trace_writer
 
 MAX_PROCESSES = 1024  # Catom processes of one run
 
@@ -83,6 +85,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=seconds, default=120.0, metavar="S", help="seconds allowed for the run (default: 120)")
     add_loss_arguments(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_trace_argument(p, "the run, one step per motion attempt,")
     p.set_defaults(run=run)
 
 
@@ -119,8 +122,9 @@ def run(args: argparse.Namespace) -> int:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     try:
-        with err_console.status("launching") as status:
+        with err_console.status("launching") as status, trace_writer(args.trace) as writer:
             launcher.status = status.update
+            launcher.tracer = None if writer is None else NavigationTracer(writer, "launch")
             result = launcher.run()
     except LaunchError as error:
         error_line("launch", str(error))

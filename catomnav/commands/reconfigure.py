@@ -26,11 +26,13 @@ from ..console import stdout as out_console
 from ..messaging import TRANSPORTS, LossModel
 from ..modules.reconfiguration import METHODS
 from ..policies.numpy_policy import PolicyFileError
-from ..render import render_before_after
+from ..render import ReconfigurationPicture, render_reconfiguration
 from ..runners.reconfiguration import FLOWS, Reconfiguration, ReconfigureConfig, ReconfigureResult
+from ..runners.trace_runs import ReconfigurationTracer
 from ..sim.faults import FAULT_KINDS
 from ..sim.observation import LayoutMismatchError
 from ..sim.reconfiguration_scenarios import reconfiguration_names
+from ..trace_option import add_trace_argument, trace_writer
 
 DESCRIPTION = """Plan a reconfiguration with the two-stage max-flow over meta-modules (G3 of the RePoSt/ASAPs code;
 by default its global flow is the maximum flow that spreads the units over the MMs, see --flow),
@@ -78,6 +80,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--render", type=output_file, metavar="out.png", help="also draw the initial and the final shape side by side"
     )
+    add_trace_argument(p, "the run")
     p.set_defaults(run=run)
 
 
@@ -121,10 +124,12 @@ def run(args: argparse.Namespace) -> int:
         def show(rounds: int, moved: int, units: int) -> None:
             bar.update(task, completed=moved, total=units, rounds=rounds)
 
-        result = run_.run(show)
+        with trace_writer(args.trace) as writer:
+            keep_paths = args.render is not None
+            tracer = ReconfigurationTracer(writer, args.seed, keep_paths) if writer is not None or keep_paths else None
+            result = run_.run(show, tracer)
     if args.render:
-        assert run_.initial_world is not None and run_.world is not None
-        render_before_after(args.render, run_.initial_world, run_.world, title=f"{result.scenario} ({result.method})")
+        render_reconfiguration(args.render, picture_of(run_, tracer), title=f"{result.scenario} ({result.method})")
     if args.json:
         print_json(result.to_json())
     else:
@@ -133,6 +138,22 @@ def run(args: argparse.Namespace) -> int:
         error_line("reconfigure", str(result.stall))
         return EXIT_RUNTIME
     return EXIT_OK if result.success else EXIT_FAILED
+
+
+def picture_of(run_: Reconfiguration, tracer: ReconfigurationTracer | None) -> ReconfigurationPicture:
+    """What ``--render`` draws of a finished run."""
+    setup = tracer.setup if tracer is not None else None
+    assert run_.initial_world is not None and run_.world is not None and setup is not None
+    tiling, plan = setup.tiling, setup.plan
+    return ReconfigurationPicture(
+        before=run_.initial_world,
+        after=run_.world,
+        units=[u.members for u in setup.units],
+        initial_frames=[tiling.meta_module(c).frame_cells for c in sorted(plan.initial)],
+        target_frames=[tiling.meta_module(c).frame_cells for c in sorted(plan.final)],
+        paths=tracer.paths if tracer is not None else {},
+        faults=run_.faults,
+    )
 
 
 def print_table(result: ReconfigureResult) -> None:
