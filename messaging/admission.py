@@ -10,6 +10,13 @@ hub's own session (the world, in the launcher) is local to the router and not re
 The password dictionary is written to a private directory (0700, file 0600) only for the moment the
 hub opens: Zenoh reads it then, and it is removed at once. Passwords travel to Catom processes
 through an inherited pipe (``Credentials.to_line``), never on a command line or in a file.
+
+Catom processes of another host (``runners.remote_hosts``) log in with their own member's password,
+given to that host in a join file of mode 0600. They reach the hub directly or through a relay of
+their host: a router that admits only them (``relay_side``), with the same rules, and logs in to the
+hub as a member that speaks for their nodes only (``with_relay``). The hub does not log in to the
+relay; the relay knows it by its Zenoh id (``upstream``). At its end such a process sends its report
+on its own ``report`` key, which only it (and its relay) may put.
 """
 
 from __future__ import annotations
@@ -38,6 +45,11 @@ def data_key(run: str, receiver: int | str, sender: int | str) -> str:
 def gone_key(run: str, node_id: int | str) -> str:
     """Key expression of the launcher's token saying node ``node_id`` never came up (``"*"``: any)."""
     return f"{KEY_PREFIX}/{run}/gone/{node_id}"
+
+
+def report_key(run: str, user: str) -> str:
+    """Key expression of the report a Catom process of another host sends the launcher at its end (``"*"``: any)."""
+    return f"{KEY_PREFIX}/{run}/report/{user}"
 
 
 def alive_key(run: str, node_id: int | str) -> str:
@@ -79,18 +91,24 @@ class Credentials:
 
 @dataclass(frozen=True)
 class Member:
-    """A member's login and the nodes it speaks for (``None``: any node of the run)."""
+    """A member's login, the nodes it speaks for (``None``: any node of the run), and the members whose end-of-run
+    reports it may send besides its own (a relay's)."""
 
     credentials: Credentials
     nodes: frozenset[int] | None
+    reports: frozenset[str] = frozenset()
+
+
+UPSTREAM = "upstream"  # a relay's name for the launcher's hub, known by its Zenoh id (it does not log in to the relay)
 
 
 @dataclass(frozen=True)
 class Admission:
-    """The members of run ``run``'s hub."""
+    """The members of run ``run``'s hub; a relay's admission also names the ``upstream`` hub's Zenoh id."""
 
     run: str
     members: Mapping[str, Member]
+    upstream: str | None = None
 
     @classmethod
     def for_groups(cls, run: str, groups: Sequence[Collection[int]]) -> Admission:
@@ -116,20 +134,32 @@ class Admission:
         policies = []
         for user, member in self.members.items():
             own = ["*"] if member.nodes is None else [str(n) for n in sorted(member.nodes)]
-            mine = _member_rules(self.run, user, own)
+            mine = _member_rules(self.run, user, own, sorted({user, *member.reports}))
             rules.extend(mine)
             policies.append({"rules": [r["id"] for r in mine], "subjects": [user]})
-        return {
-            "enabled": True,
-            "default_permission": "deny",
-            "rules": rules,
-            "subjects": [{"id": user, "usernames": [user]} for user in self.members],
-            "policies": policies,
-        }
+        subjects: list[dict[str, Any]] = [{"id": user, "usernames": [user]} for user in self.members]
+        if self.upstream is not None:
+            up = _upstream_rules(self.run)
+            rules.extend(up)
+            subjects.append({"id": UPSTREAM, "zids": [self.upstream]})
+            policies.append({"rules": [r["id"] for r in up], "subjects": [UPSTREAM]})
+        return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
+
+    def with_relay(self, user: str, remote: Collection[str]) -> Admission:
+        """This admission and a relay member ``user`` that speaks for the nodes of the members ``remote`` and sends
+        their reports: the router of another host, through which those members join (see ``messaging.remote``)."""
+        nodes = frozenset().union(*(self.members[m].nodes or () for m in remote))
+        relay = Member(Credentials.fresh(user), nodes, frozenset(remote))
+        return Admission(self.run, {**self.members, user: relay})
+
+    def relay_side(self, users: Collection[str], upstream: str) -> Admission:
+        """What a relay admits: the members ``users`` only, and the launcher's hub of Zenoh id ``upstream``."""
+        return Admission(self.run, {u: self.members[u] for u in users}, upstream)
 
 
-def _member_rules(run: str, user: str, own: list[str]) -> list[dict[str, Any]]:
-    """What member ``user`` of ``run`` may do, ``own`` being its node ids (or ``["*"]``)."""
+def _member_rules(run: str, user: str, own: list[str], reports: list[str]) -> list[dict[str, Any]]:
+    """What member ``user`` of ``run`` may do, ``own`` being its node ids (or ``["*"]``), ``reports`` the members
+    whose reports it may send."""
 
     def rule(name: str, messages: list[str], flow: str, keys: list[str]) -> dict[str, Any]:
         return {"id": f"{user}-{name}", "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": keys}
@@ -144,6 +174,23 @@ def _member_rules(run: str, user: str, own: list[str]) -> list[dict[str, Any]]:
         rule("token", ["liveliness_token"], "ingress", [alive_key(run, n) for n in own]),
         rule("watch", ["declare_liveliness_subscriber", "liveliness_query"], "ingress", everyone),
         rule("seen", ["liveliness_token", "declare_liveliness_subscriber", "liveliness_query", "reply"], "egress", everyone),
+        rule("report", ["put"], "ingress", [report_key(run, r) for r in reports]),
+        rule("reported", ["declare_subscriber"], "egress", [report_key(run, r) for r in reports]),
+    ]
+
+
+def _upstream_rules(run: str) -> list[dict[str, Any]]:
+    """What a relay lets the launcher's hub do: anything within the run's keys, both ways."""
+    messages = ["put", "declare_subscriber", "liveliness_token", "declare_liveliness_subscriber", "liveliness_query", "reply"]
+    keys = [f"{KEY_PREFIX}/{run}/**"]
+    return [
+        {
+            "id": f"{UPSTREAM}-all",
+            "messages": messages,
+            "flows": ["ingress", "egress"],
+            "permission": "allow",
+            "key_exprs": keys,
+        }
     ]
 
 

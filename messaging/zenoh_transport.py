@@ -35,7 +35,7 @@ from typing import Any, Self, cast
 
 import zenoh
 
-from .admission import Admission, Credentials, alive_key, data_key, dictionary_file, gone_key
+from .admission import Admission, Credentials, alive_key, data_key, dictionary_file, gone_key, report_key
 from .loss import NO_LOSS, LossModel
 from .messages import Message
 from .transport import Endpoint, Handler, Transport
@@ -65,13 +65,15 @@ def hub_config(
     lease_ms: int = DEFAULT_LEASE_MS,
     admission: Admission | None = None,
     dictionary: str = "",
+    login: Credentials | None = None,
 ) -> str:
     """JSON5 config of a hub: a router on ``listen``, also connected to other hosts' hubs ``routers``.
 
     The other hubs are retried in the background (``timeout_ms: 0``), so hubs can start in any order.
     The admin space is readable so the hub can report the port it actually got (a closed hub's
     members may not query it). With ``admission``, only its members log in (passwords in the file
-    ``dictionary``) and each may speak only for its own nodes.
+    ``dictionary``) and each may speak only for its own nodes. With ``login``, the hub logs in with
+    it to the closed hubs among ``routers`` (a relay of another host, see ``messaging.remote``).
     """
     conf: dict[str, Any] = {
         "mode": "router",
@@ -81,10 +83,38 @@ def hub_config(
         "adminspace": {"enabled": True, "permissions": {"read": True, "write": False}},
         "transport": _lease(lease_ms),
     }
+    auth: dict[str, Any] = {}
     if admission is not None:
-        conf["transport"]["auth"] = {"usrpwd": {"dictionary_file": dictionary}}
+        auth["dictionary_file"] = dictionary
         conf["access_control"] = admission.access_control()
+    if login is not None:
+        auth |= login.auth_config()["usrpwd"]
+    if auth:
+        conf["transport"]["auth"] = {"usrpwd": auth}
     return json.dumps(conf)
+
+
+def with_base(config: str, base: str | None) -> zenoh.Config:
+    """``config`` (JSON) laid over the JSON5 text ``base`` (a user's Zenoh config file): every key catomnav sets
+    wins, the rest of ``base`` (TLS, interfaces, buffers...) stays. ``ValueError`` if Zenoh refuses either."""
+    if base is None:
+        return zenoh.Config.from_json5(config)
+    try:
+        merged = zenoh.Config.from_json5(base)
+        for key, value in _leaves(json.loads(config)):
+            merged.insert_json5(key, json.dumps(value))
+    except zenoh.ZError as error:
+        raise ValueError(f"the Zenoh config is not valid: {error}") from None
+    return merged
+
+
+def _leaves(tree: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """``(path, value)`` for the settings of ``tree``: objects are walked, everything else is a leaf (lists too)."""
+    out: list[tuple[str, Any]] = []
+    for key, value in tree.items():
+        path = f"{prefix}{key}"
+        out.extend(_leaves(value, path + "/") if isinstance(value, dict) and value else [(path, value)])
+    return out
 
 
 def client_config(
@@ -124,14 +154,16 @@ class ZenohHub:
         routers: Sequence[str] = (),
         lease_ms: int = DEFAULT_LEASE_MS,
         admission: Admission | None = None,
+        login: Credentials | None = None,
+        base_config: str | None = None,
     ) -> None:
         self.admission = admission
         if admission is None:
-            self.session = zenoh.open(zenoh.Config.from_json5(hub_config(listen, routers, lease_ms)))
+            self.session = zenoh.open(with_base(hub_config(listen, routers, lease_ms, login=login), base_config))
         else:
             with dictionary_file(admission) as dictionary:  # read by open, removed right after
-                config = hub_config(listen, routers, lease_ms, admission, str(dictionary))
-                self.session = zenoh.open(zenoh.Config.from_json5(config))
+                config = hub_config(listen, routers, lease_ms, admission, str(dictionary), login)
+                self.session = zenoh.open(with_base(config, base_config))
         try:
             self.locators = self._listening_locators()
         except BaseException:
@@ -309,6 +341,7 @@ class ZenohTransport(Transport):
                 self._alive_changed.notify_all()
                 return
             self._alive.discard(node_id)
+            self._alive_changed.notify_all()
         self._departures.put(node_id)
         if self._on_departed is not None:
             self._on_departed(node_id)
@@ -364,6 +397,15 @@ class ZenohTransport(Transport):
         wanted = set(ids)
         with self._alive_changed:
             return self._alive_changed.wait_for(lambda: wanted <= self._alive, timeout)
+
+    def wait_gone(self, node_id: int, timeout: float) -> bool:
+        """Wait until ``node_id`` is no longer alive; ``False`` if ``timeout`` seconds pass first."""
+        with self._alive_changed:
+            return self._alive_changed.wait_for(lambda: node_id not in self._alive, timeout)
+
+    def send_report(self, user: str, report: dict[str, Any]) -> None:
+        """Put this process's end-of-run report on member ``user``'s report key (a process of another host)."""
+        self.session.put(report_key(self.run, user), json.dumps(report).encode())
 
     def departed(self, timeout: float | None = 0.0) -> int | None:
         try:

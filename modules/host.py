@@ -96,6 +96,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--gather-replies", choices=GATHER_REPLIES, default="aggregated", help="how a gather's records travel back"
     )
     parser.add_argument("--oracle", type=Path, help="the oracle's world (JSON of OracleWorld), for --method oracle")
+    parser.add_argument(
+        "--send-report",
+        action="store_true",
+        help="also send the report to the launcher over Zenoh (a host of another machine)",
+    )
     args = parser.parse_args(argv)
     try:
         credentials = read_credentials(sys.stdin.fileno())
@@ -117,6 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         pilot_factory(settings, oracle),
         credentials,
         LossModel(args.loss, args.world_loss, args.loss_seed),
+        args.send_report,
     )
     if report is not None:
         print(json.dumps(report), flush=True)

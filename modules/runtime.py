@@ -153,6 +153,7 @@ def serve(
     pilot: PilotFactory | None = None,
     credentials: Credentials | None = None,
     loss: LossModel = NO_LOSS,
+    send_report: bool = False,
 ) -> tuple[int, dict[str, Any] | None]:
     """Host ``ids`` on a Zenoh session to the hub ``connect`` until shut down; returns (exit code, report).
 
@@ -160,7 +161,10 @@ def serve(
     bounds both the wait for the hub to admit this session and the wait for the whole run to be up;
     ``loss`` is the run's loss model (the same in every process, so the same messages are lost).
     The world going away ends it, unless the world's token comes back within two leases (a token
-    is lost for a moment when a session has to reconnect).
+    is lost for a moment when a session has to reconnect). With ``send_report`` (a process of another
+    host, whose output the launcher cannot read) the report also goes to the launcher over Zenoh, on
+    this member's report key, and the session stays open until the world is gone (the launcher has it
+    then), at most ``startup_timeout`` seconds.
     """
     from ..messaging.zenoh_transport import ZenohTransport  # the in-memory host does not load Zenoh
 
@@ -179,7 +183,11 @@ def serve(
                 elif not transport.wait_alive({WORLD_ID}, 2 * lease_ms / 1000):
                     return EXIT_RUNTIME, None
             host.tick(time.monotonic())
-        return EXIT_OK, host.report()
+        report = host.report()
+        if send_report and credentials is not None:
+            transport.send_report(credentials.user, report)
+            transport.wait_gone(WORLD_ID, startup_timeout)
+        return EXIT_OK, report
 
 
 def memory_kb() -> dict[str, int]:

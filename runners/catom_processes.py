@@ -7,15 +7,20 @@ none is ever left running untracked; ``reap`` makes sure none outlives the launc
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
+import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from ..messaging.admission import Credentials
 
 STARTING_AT_ONCE = 8  # Catom processes coming up at the same time
 EXIT_GRACE_S = 5.0  # after SHUTDOWN or SIGTERM, before SIGKILL
@@ -104,3 +109,36 @@ def reap(children: list[Child]) -> None:
             if child.proc.poll() is None:
                 child.proc.kill()
                 child.proc.wait()
+
+
+def start_host(args: Sequence[str], credentials: Credentials, ids: list[int], workdir: Path, k: int) -> Child:
+    """Start Catom process ``k`` (``python -m catomnav.modules.host ARGS``); its login goes through its stdin, written
+    once and closed. Its output goes to files of ``workdir``; it dies with this process."""
+    from ..modules.host import PARENT_ENV
+
+    out, err = workdir / f"{k}.out", workdir / f"{k}.err"
+    env = os.environ | {PARENT_ENV: str(os.getpid())}
+    argv = [sys.executable, "-m", "catomnav.modules.host", *args]
+    with out.open("wb") as stdout, err.open("wb") as stderr, signals_deferred():
+        proc = subprocess.Popen(
+            argv, bufsize=0, stdin=subprocess.PIPE, stdout=stdout, stderr=stderr, env=env, start_new_session=True
+        )
+        child = Child(proc, ids, out, err)
+        assert proc.stdin is not None
+        try:
+            proc.stdin.write(credentials.to_line())  # unbuffered, a few dozen bytes: never blocks on a pipe
+        except BrokenPipeError:  # it died at once: its exit code says so
+            pass
+        finally:
+            proc.stdin.close()
+    return child
+
+
+def wait_children(children: Sequence[Child], timeout: float, poll_s: float = 0.2) -> bool:
+    """Wait until every child has exited; ``False`` if ``timeout`` seconds pass first."""
+    deadline = time.monotonic() + timeout
+    while any(c.proc.poll() is None for c in children):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(poll_s)
+    return True

@@ -30,8 +30,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -42,15 +40,15 @@ from typing import TYPE_CHECKING, Any
 from ..messaging import CounterSnapshot, MemoryTransport, MessageCounter, Transport
 from ..modules.firmware import PilotFactory
 from ..modules.gather_navigator import OracleWorld, pilot_factory
-from ..modules.host import PARENT_ENV
 from ..modules.runtime import Host, VirtualClock, format_ids, settle
 from ..policies.numpy_policy import DEFAULT_POLICY, NumpyPolicy, load_policy
 from ..sim.faults import DeadModule
 from ..sim.world_authority import WorldAuthority
-from .catom_processes import EXIT_GRACE_S, STARTING_AT_ONCE, Child, lease_ms, reap, signals_deferred, split, startup_budget
+from .catom_processes import EXIT_GRACE_S, STARTING_AT_ONCE, Child, lease_ms, reap, split, start_host, startup_budget
 from .episode import Episode, draw_episode
 from .launch_config import LaunchConfig
 from .launch_result import LaunchResult
+from .remote_hosts import RELAY, HubNetwork, JoinTicket, RemoteReports, local_locator, remote_groups, write_ticket
 from .run_id import run_id
 from .trace_runs import NavigationTracer
 
@@ -85,9 +83,13 @@ class Launcher:
         episode: Episode | None = None,
         policy: NumpyPolicy | None = None,
         tracer: NavigationTracer | None = None,
+        network: HubNetwork | None = None,
     ) -> None:
         self.config = config
         self.tracer = tracer
+        self.network = network or HubNetwork()
+        self.groups: list[list[int]] = []  # over Zenoh: the Catoms of each Catom process
+        self.remote: list[int] = []  # the groups other hosts run (``network.remote``)
         self.hub: ZenohHub | None = None
         self.status = status or (lambda text: None)
         self.on_event = on_event or (lambda name, launcher: None)
@@ -106,6 +108,12 @@ class Launcher:
             self.policy = load_policy(self.config.policy)
         if self.episode is None:
             self.episode = draw_episode(self.config)
+        if self.network.remote:
+            if self.config.transport != "zenoh" or self.config.pilot.method == "oracle":
+                raise ValueError("Catom processes on other hosts need --transport zenoh and a method other than oracle")
+            others = len(self._groups(self.episode)) - 1
+            if self.network.remote > others:
+                raise ValueError(f"--remote {self.network.remote}: only {others} Catom process(es) besides the mobile Catom's")
 
     def run(self) -> LaunchResult:
         if self.policy is None or self.episode is None:
@@ -118,7 +126,7 @@ class Launcher:
             pids = [os.getpid()]
         else:
             counts, reports = self._run_zenoh(episode)
-            pids = [child.proc.pid for child in self.children]
+            pids = [child.proc.pid for child in self.children]  # this host's
         authority = self.authority
         assert authority is not None
         tally = authority.tally
@@ -136,7 +144,7 @@ class Launcher:
             steps=tally.requests,
             denied=dict(tally.denials),
             messages=counts,
-            processes=len(pids),
+            processes=len(pids) + len(self.remote),
             pids=pids,
             wall_s=time.perf_counter() - began,
             startup_s=self.startup_s,
@@ -198,20 +206,37 @@ class Launcher:
         return transport.counter.snapshot(), [host.report()]
 
     # --- over Zenoh ------------------------------------------------------------------------
+    def _groups(self, episode: Episode) -> list[list[int]]:
+        """The live Catoms in the groups of the Catom processes."""
+        catoms = len(episode.scenario.base_world)
+        processes = catoms if self.config.processes is None else min(self.config.processes, catoms)
+        live = sorted(set(episode.world().ids) - {f.module for f in episode.faults if isinstance(f, DeadModule)})
+        return split(live, min(processes, len(live)))
+
     def _run_zenoh(self, episode: Episode) -> tuple[CounterSnapshot, list[dict[str, Any]]]:
         from ..messaging.admission import Admission
         from ..messaging.zenoh_transport import ZenohHub, ZenohTransport
 
-        config = self.config
-        catoms = len(episode.scenario.base_world)
-        processes = catoms if config.processes is None else min(config.processes, catoms)
-        live = sorted(set(episode.world().ids) - {f.module for f in episode.faults if isinstance(f, DeadModule)})
-        groups = split(live, min(processes, len(live)))
+        config, network = self.config, self.network
+        groups = self.groups = self._groups(episode)
+        live = sorted(m for ids in groups for m in ids)
+        processes = len(groups)
+        self.remote = remote_groups(groups, episode.scenario.mover, network.remote)
         admission = Admission.for_groups(self.run_id, groups)
+        if self.remote:
+            admission = admission.with_relay(RELAY, [f"p{k}" for k in self.remote])
         with ExitStack() as stack:
             workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="catomnav-launch-")))
             self.status("opening the Zenoh hub")
-            hub = self.hub = stack.enter_context(ZenohHub(lease_ms=lease_ms(processes), admission=admission))
+            hub = self.hub = stack.enter_context(
+                ZenohHub(
+                    list(network.listen),
+                    routers=network.connect,
+                    lease_ms=lease_ms(processes),
+                    admission=admission,
+                    base_config=network.base_config,
+                )
+            )
             transport = stack.enter_context(ZenohTransport(self.run_id, hub=hub, loss=config.loss))
             authority = self._authority(transport, episode)
             assert sorted(authority.live) == live
@@ -219,8 +244,9 @@ class Launcher:
             if oracle is not None:
                 (workdir / "oracle.json").write_text(json.dumps(oracle.to_json()))
             stack.callback(reap, self.children)
+            incoming = self._invite(stack, hub, admission, groups, live) if self.remote else None
             began = time.perf_counter()
-            self._start_up(transport, authority, hub.locator, admission, groups, workdir)
+            self._start_up(transport, authority, local_locator(hub.locators), admission, groups, workdir)
             self.startup_s = time.perf_counter() - began
             self.on_event("ready", self)
             authority.start()
@@ -229,7 +255,7 @@ class Launcher:
             self.on_event("finished", self)
             self.status(f"shutting down {len(groups)} Catom processes")
             authority.shutdown()
-            reports = self._collect(transport, authority)
+            reports = self._collect(transport, authority, incoming)
             counts = MessageCounter.from_snapshots(transport.counter, *(r["counter"] for r in reports)).snapshot()
             return counts, reports
 
@@ -250,9 +276,9 @@ class Launcher:
         turns its Catoms into dead modules, as during the run (``_bury``), unless it hosted the mover.
         """
         began = time.perf_counter()
-        budget = startup_budget(len(groups))
+        budget = self._budget(len(groups))
         lease = lease_ms(len(groups))
-        waiting = list(enumerate(groups))
+        waiting = [(k, ids) for k, ids in enumerate(groups) if k not in self.remote]
         live = sorted(authority.live)
         while not authority.live <= authority.ready:
             alive = transport.alive()
@@ -272,8 +298,9 @@ class Launcher:
                     f"start-up timed out: {len(authority.ready)} of {len(live)} Catoms ready after {budget:.0f} s"
                 )
             self.status(
-                f"starting Catom processes: {len(self.children)}/{len(groups)} started,"
-                f" {len(alive & authority.live)}/{len(live)} Catoms up, {len(authority.ready)} ready"
+                f"starting Catom processes: {len(self.children)}/{len(groups) - len(self.remote)} started"
+                + (f" (and {len(self.remote)} of other hosts)" if self.remote else "")
+                + f", {len(alive & authority.live)}/{len(live)} Catoms up, {len(authority.ready)} ready"
             )
 
     def _bury(self, transport: ZenohTransport, authority: WorldAuthority) -> None:
@@ -290,6 +317,26 @@ class Launcher:
                 authority.on_departed(node)
                 transport.declare_gone(node)
 
+    def _budget(self, groups: int) -> float:
+        """Seconds allowed for the Catom processes to come up (those of other hosts get the join time-out more)."""
+        return startup_budget(groups) + (self.network.join_timeout if self.remote else 0.0)
+
+    def _host_args(self, live: list[int], startup_timeout: float, lease: int) -> list[str]:
+        """The flags of every Catom process of the run but ``--connect`` and ``--ids``."""
+        config = self.config
+        policy = config.policy if config.policy == DEFAULT_POLICY else str(Path(config.policy).resolve())
+        args = [
+            "--run", self.run_id,
+            "--expect", format_ids(live),
+            "--policy", policy,
+            "--startup-timeout", str(startup_timeout),
+            "--lease-ms", str(lease),
+            *config.pilot.args(),
+            *config.retry.args(),
+            *config.loss.args(),
+        ]  # fmt: skip
+        return args
+
     def _spawn(
         self,
         locator: str,
@@ -302,41 +349,39 @@ class Launcher:
         lease: int,
     ) -> None:
         """Start Catom process ``k``; its login goes through its stdin, written once and closed."""
-        config = self.config
-        policy = config.policy if config.policy == DEFAULT_POLICY else str(Path(config.policy).resolve())
-        args = [
-            sys.executable, "-m", "catomnav.modules.host",
-            "--connect", locator,
-            "--run", self.run_id,
-            "--ids", format_ids(ids),
-            "--expect", format_ids(live),
-            "--policy", policy,
-            "--startup-timeout", str(startup_timeout),
-            "--lease-ms", str(lease),
-            *config.pilot.args(),
-            *config.retry.args(),
-            *config.loss.args(),
-        ]  # fmt: skip
+        args = ["--connect", locator, "--ids", format_ids(ids), *self._host_args(live, startup_timeout, lease)]
         if (workdir / "oracle.json").is_file():
             args += ["--oracle", str(workdir / "oracle.json")]
-        out, err = workdir / f"{k}.out", workdir / f"{k}.err"
-        env = os.environ | {PARENT_ENV: str(os.getpid())}
-        with out.open("wb") as stdout, err.open("wb") as stderr, signals_deferred():
-            proc = subprocess.Popen(
-                args, bufsize=0, stdin=subprocess.PIPE, stdout=stdout, stderr=stderr, env=env, start_new_session=True
-            )
-            self.children.append(Child(proc, ids, out, err))
-            assert proc.stdin is not None
-            try:
-                proc.stdin.write(credentials.to_line())  # unbuffered, a few dozen bytes: never blocks on a pipe
-            except BrokenPipeError:  # it died at once: found dead by ``_bury``
-                pass
-            finally:
-                proc.stdin.close()
+        self.children.append(start_host(args, credentials, ids, workdir, k))
 
-    def _collect(self, transport: ZenohTransport, authority: WorldAuthority) -> list[dict[str, Any]]:
+    def _invite(
+        self, stack: ExitStack, hub: ZenohHub, admission: Admission, groups: list[list[int]], live: list[int]
+    ) -> RemoteReports:
+        """Write the join file of the groups other hosts run (removed at the end) and listen for their reports."""
+        users = [f"p{k}" for k in self.remote]
+        budget = self._budget(len(groups))
+        ticket = JoinTicket(
+            run=self.run_id,
+            hub=tuple(hub.locators),
+            hub_zid=str(hub.session.info.zid()),
+            host_args=tuple(self._host_args(live, budget, lease_ms(len(groups)))),
+            groups=tuple((admission.credentials(u), tuple(groups[k])) for u, k in zip(users, self.remote, strict=True)),
+            relay=admission.credentials(RELAY),
+        )
+        incoming = RemoteReports(hub.session, self.run_id, users)
+        stack.callback(incoming.close)
+        assert self.network.join_file is not None
+        write_ticket(self.network.join_file, ticket)
+        stack.callback(Path(self.network.join_file).unlink, missing_ok=True)  # its passwords end with the run
+        self.status(f"waiting for {len(users)} Catom process(es) of other hosts: catomnav join {self.network.join_file}")
+        return incoming
+
+    def _collect(
+        self, transport: ZenohTransport, authority: WorldAuthority, incoming: RemoteReports | None = None
+    ) -> list[dict[str, Any]]:
         """Wait for the Catom processes to end after SHUTDOWN (told again to the Catoms still up after
-        ``shutdown_timeout``) and read their reports (none from killed ones)."""
+        ``shutdown_timeout``) and read their reports (none from killed ones); those of other hosts come
+        over Zenoh (``incoming``)."""
         began = time.perf_counter()
         deadline = began + EXIT_GRACE_S + 0.02 * len(self.children)
         again = began + self.config.retry.shutdown_timeout
@@ -356,7 +401,26 @@ class Launcher:
                     f"Catom process {child.proc.pid} (Catoms {format_ids(child.ids)}) did not end cleanly"
                     f" (exit code {child.proc.poll()}): {child.stderr_tail() or 'no output'}"
                 )
+        if incoming is not None:
+            reports += self._remote_reports(transport, incoming, lost, deadline)
         return reports
+
+    def _remote_reports(
+        self, transport: ZenohTransport, incoming: RemoteReports, lost: set[int], deadline: float
+    ) -> list[dict[str, Any]]:
+        """The reports of the processes of other hosts, but those whose Catoms all went away."""
+        assert self.authority is not None
+        groups = {f"p{k}": self.groups[k] for k in self.remote}
+        while time.perf_counter() < deadline + self.config.retry.shutdown_timeout:
+            waited = {u for u in incoming.missing if not lost.issuperset(groups.get(u, ()))}
+            if not waited:
+                break
+            incoming.collect(POLL_S)
+            transport.dispatch(0.0)
+        missing = sorted(u for u in incoming.missing if not lost.issuperset(groups.get(u, ())))
+        if missing:
+            raise LaunchError(f"the Catom process(es) {', '.join(missing)} of other hosts sent no report")
+        return list(incoming.reports.values())
 
     def _watch_run(self, transport: ZenohTransport, authority: WorldAuthority) -> None:
         """Until the mover stops: departures become faults; losing the mover or the time-out ends the run."""

@@ -30,6 +30,7 @@ from ..console import stderr as err_console
 from ..console import stdout as out_console
 from ..messaging import TRANSPORTS, LossModel
 from ..modules.gather_navigator import METHODS, PilotSettings
+from ..network_options import add_network_arguments, network_of
 from ..policies.numpy_policy import PolicyFileError
 from ..runners.launch import Launcher, LaunchError
 from ..runners.launch_config import LaunchConfig
@@ -86,6 +87,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_loss_arguments(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     add_trace_argument(p, "the run, one step per motion attempt,")
+    add_network_arguments(p)
     p.set_defaults(run=run)
 
 
@@ -116,7 +118,7 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    launcher = Launcher(config_of(args))
+    launcher = Launcher(config_of(args), network=network_of(args))
     with as_usage_error(PolicyFileError, LayoutMismatchError, ValueError):  # ValueError: a goal the episode cannot have
         launcher.prepare()
     if threading.current_thread() is threading.main_thread():
