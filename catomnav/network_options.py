@@ -21,7 +21,7 @@ def add_network_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--listen", type=endpoint, action="append", metavar="ENDPOINT", help="where the run's hub listens, e.g."
                    " tcp/192.168.1.10:7447 (repeatable; default: tcp/127.0.0.1 on a free port)")  # fmt: skip
     g.add_argument("--connect", type=endpoint, action="append", metavar="ENDPOINT",
-                   help="a Zenoh router the hub connects to as well (repeatable)")  # fmt: skip
+                   help="a relay the hub connects to (`catomnav relay`, if the other host cannot reach this one)")  # fmt: skip
     g.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file laid under the hub's own settings"
                    " (TLS, interfaces...; catomnav's keys win: mode, listen, connect, logins, access control)")  # fmt: skip
     g.add_argument("--remote", type=int_range(1, 1024), metavar="N",

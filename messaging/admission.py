@@ -15,7 +15,9 @@ Catom processes of another host (``runners.remote_hosts``) log in with their own
 given to that host in a join file of mode 0600. They reach the hub directly or through a relay of
 their host: a router that admits only them (``relay_side``), with the same rules, and logs in to the
 hub as a member that speaks for their nodes only (``with_relay``). The hub does not log in to the
-relay; the relay knows it by its Zenoh id (``upstream``). At its end such a process sends its report
+relay; the relay knows it by its Zenoh id (``upstream``). When the hub connects to the relay instead
+(``launch --connect``), it logs in to the relay (``upstream_login``), and knows the relay by the Zenoh
+id the launcher chose for it (the relay member's ``zid``). At its end such a process sends its report
 on its own ``report`` key, which only it (and its relay) may put.
 """
 
@@ -55,6 +57,11 @@ def report_key(run: str, user: str) -> str:
 def alive_key(run: str, node_id: int | str) -> str:
     """Key expression of node ``node_id``'s liveliness token (``"*"``: every node of the run)."""
     return f"{KEY_PREFIX}/{run}/alive/{node_id}"
+
+
+def fresh_zid() -> str:
+    """A random Zenoh id (128 bits in hex; Zenoh refuses a leading 0): one a relay takes, known to the hub before."""
+    return format(secrets.randbits(127) | (1 << 127), "032x")
 
 
 @dataclass(frozen=True)
@@ -97,6 +104,7 @@ class Member:
     credentials: Credentials
     nodes: frozenset[int] | None
     reports: frozenset[str] = frozenset()
+    zid: str | None = None  # also known by this Zenoh id: a relay the hub connects to (it cannot log in then)
 
 
 UPSTREAM = "upstream"  # a relay's name for the launcher's hub, known by its Zenoh id (it does not log in to the relay)
@@ -109,6 +117,7 @@ class Admission:
     run: str
     members: Mapping[str, Member]
     upstream: str | None = None
+    upstream_login: Credentials | None = None  # the hub's login, when it connects to the relay itself
 
     @classmethod
     def for_groups(cls, run: str, groups: Sequence[Collection[int]]) -> Admission:
@@ -126,7 +135,8 @@ class Admission:
 
     def dictionary(self) -> str:
         """The hub's password dictionary: ``user:password`` lines."""
-        return "".join(f"{m.credentials.user}:{m.credentials.password}\n" for m in self.members.values())
+        logins = [m.credentials for m in self.members.values()] + ([self.upstream_login] if self.upstream_login else [])
+        return "".join(f"{c.user}:{c.password}\n" for c in logins)
 
     def access_control(self) -> dict[str, Any]:
         """Zenoh's ``access_control`` section: deny by default, allow each member its own nodes' traffic."""
@@ -136,25 +146,28 @@ class Admission:
             own = ["*"] if member.nodes is None else [str(n) for n in sorted(member.nodes)]
             mine = _member_rules(self.run, user, own, sorted({user, *member.reports}))
             rules.extend(mine)
-            policies.append({"rules": [r["id"] for r in mine], "subjects": [user]})
+            known = [user] + ([f"{user}-zid"] if member.zid else [])
+            policies.append({"rules": [r["id"] for r in mine], "subjects": known})
         subjects: list[dict[str, Any]] = [{"id": user, "usernames": [user]} for user in self.members]
+        subjects += [{"id": f"{user}-zid", "zids": [m.zid]} for user, m in self.members.items() if m.zid]
         if self.upstream is not None:
             up = _upstream_rules(self.run)
             rules.extend(up)
             subjects.append({"id": UPSTREAM, "zids": [self.upstream]})
-            policies.append({"rules": [r["id"] for r in up], "subjects": [UPSTREAM]})
+            known = [UPSTREAM]
+            if self.upstream_login is not None:
+                subjects.append({"id": f"{UPSTREAM}-login", "usernames": [self.upstream_login.user]})
+                known.append(f"{UPSTREAM}-login")
+            policies.append({"rules": [r["id"] for r in up], "subjects": known})
         return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
-    def with_relay(self, user: str, remote: Collection[str]) -> Admission:
+    def with_relay(self, user: str, remote: Collection[str], zid: str | None = None) -> Admission:
         """This admission and a relay member ``user`` that speaks for the nodes of the members ``remote`` and sends
-        their reports: the router of another host, through which those members join (see ``messaging.remote``)."""
+        their reports: the router of another host, through which those members join, known by its login or, when
+        the hub connects to it, by its Zenoh id ``zid`` (see ``runners.remote_hosts``)."""
         nodes = frozenset().union(*(self.members[m].nodes or () for m in remote))
-        relay = Member(Credentials.fresh(user), nodes, frozenset(remote))
+        relay = Member(Credentials.fresh(user), nodes, frozenset(remote), zid)
         return Admission(self.run, {**self.members, user: relay})
-
-    def relay_side(self, users: Collection[str], upstream: str) -> Admission:
-        """What a relay admits: the members ``users`` only, and the launcher's hub of Zenoh id ``upstream``."""
-        return Admission(self.run, {u: self.members[u] for u in users}, upstream)
 
 
 def _member_rules(run: str, user: str, own: list[str], reports: list[str]) -> list[dict[str, Any]]:

@@ -45,6 +45,11 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:0"  # port 0: the OS picks a free port, the hub 
 DEFAULT_LEASE_MS = 2000  # a hung (not crashed) process is declared gone after about this long
 CONNECT_TIMEOUT_S = 10.0  # a client that cannot reach (or log in to) its hub by then fails to open
 QUERY_TIMEOUT_S = 5.0
+CONNECT_RETRY = {
+    "period_init_ms": 500,
+    "period_max_ms": 4000,
+    "period_increase_factor": 2,
+}  # a hub retries the routers it names
 NOT_A_NODE = -1  # the sender of a key whose last chunk is not a node id: never a message's sender
 
 DepartureCallback = Callable[[int], None]
@@ -66,23 +71,28 @@ def hub_config(
     admission: Admission | None = None,
     dictionary: str = "",
     login: Credentials | None = None,
+    zid: str | None = None,
 ) -> str:
     """JSON5 config of a hub: a router on ``listen``, also connected to other hosts' hubs ``routers``.
 
-    The other hubs are retried in the background (``timeout_ms: 0``), so hubs can start in any order.
+    The other hubs are retried in the background for as long as the hub runs (``timeout_ms: -1`` without
+    ``exit_on_failure``, every ``CONNECT_RETRY``), so hubs can start in any order.
     The admin space is readable so the hub can report the port it actually got (a closed hub's
     members may not query it). With ``admission``, only its members log in (passwords in the file
     ``dictionary``) and each may speak only for its own nodes. With ``login``, the hub logs in with
-    it to the closed hubs among ``routers`` (a relay of another host, see ``messaging.remote``).
+    it to the closed hubs among ``routers`` (a relay of another host, see ``runners.remote_hosts``);
+    ``zid`` fixes its Zenoh id (a relay's, which the hub it serves knows in advance).
     """
     conf: dict[str, Any] = {
         "mode": "router",
         "listen": {"endpoints": _as_list(listen)},
-        "connect": {"endpoints": list(routers), "timeout_ms": 0, "exit_on_failure": False},
+        "connect": {"endpoints": list(routers), "timeout_ms": -1, "exit_on_failure": False, "retry": CONNECT_RETRY},
         "scouting": {"multicast": {"enabled": False}, "delay": 0},  # delay: open() would wait 0.5 s for scouting
         "adminspace": {"enabled": True, "permissions": {"read": True, "write": False}},
         "transport": _lease(lease_ms),
     }
+    if zid is not None:
+        conf["id"] = zid
     auth: dict[str, Any] = {}
     if admission is not None:
         auth["dictionary_file"] = dictionary
@@ -144,7 +154,9 @@ class ZenohHub:
     """The router session at the centre of the star.
 
     Without ``admission`` it is open: any local process may join and several runs may share it (for
-    tests and trusted set-ups). With one it is closed to all but the admission's members.
+    tests and trusted set-ups). With one it is closed to all but the admission's members. ``login``
+    is its own login to the closed hubs among ``routers``; ``base_config`` a user's Zenoh config
+    (JSON5) under these settings (see ``with_base``).
     """
 
     def __init__(
@@ -155,14 +167,15 @@ class ZenohHub:
         lease_ms: int = DEFAULT_LEASE_MS,
         admission: Admission | None = None,
         login: Credentials | None = None,
+        zid: str | None = None,
         base_config: str | None = None,
     ) -> None:
         self.admission = admission
         if admission is None:
-            self.session = zenoh.open(with_base(hub_config(listen, routers, lease_ms, login=login), base_config))
+            self.session = zenoh.open(with_base(hub_config(listen, routers, lease_ms, login=login, zid=zid), base_config))
         else:
             with dictionary_file(admission) as dictionary:  # read by open, removed right after
-                config = hub_config(listen, routers, lease_ms, admission, str(dictionary), login)
+                config = hub_config(listen, routers, lease_ms, admission, str(dictionary), login, zid)
                 self.session = zenoh.open(with_base(config, base_config))
         try:
             self.locators = self._listening_locators()

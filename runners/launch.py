@@ -48,7 +48,16 @@ from .catom_processes import EXIT_GRACE_S, STARTING_AT_ONCE, Child, lease_ms, re
 from .episode import Episode, draw_episode
 from .launch_config import LaunchConfig
 from .launch_result import LaunchResult
-from .remote_hosts import RELAY, HubNetwork, JoinTicket, RemoteReports, local_locator, remote_groups, write_ticket
+from .remote_hosts import (
+    RELAY,
+    UPSTREAM_LOGIN,
+    HubNetwork,
+    JoinTicket,
+    RemoteReports,
+    local_locator,
+    remote_groups,
+    write_ticket,
+)
 from .run_id import run_id
 from .trace_runs import NavigationTracer
 
@@ -214,7 +223,7 @@ class Launcher:
         return split(live, min(processes, len(live)))
 
     def _run_zenoh(self, episode: Episode) -> tuple[CounterSnapshot, list[dict[str, Any]]]:
-        from ..messaging.admission import Admission
+        from ..messaging.admission import Admission, Credentials, fresh_zid
         from ..messaging.zenoh_transport import ZenohHub, ZenohTransport
 
         config, network = self.config, self.network
@@ -223,8 +232,9 @@ class Launcher:
         processes = len(groups)
         self.remote = remote_groups(groups, episode.scenario.mover, network.remote)
         admission = Admission.for_groups(self.run_id, groups)
+        relay_zid, upstream = fresh_zid(), Credentials.fresh(UPSTREAM_LOGIN)
         if self.remote:
-            admission = admission.with_relay(RELAY, [f"p{k}" for k in self.remote])
+            admission = admission.with_relay(RELAY, [f"p{k}" for k in self.remote], relay_zid)
         with ExitStack() as stack:
             workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="catomnav-launch-")))
             self.status("opening the Zenoh hub")
@@ -234,6 +244,7 @@ class Launcher:
                     routers=network.connect,
                     lease_ms=lease_ms(processes),
                     admission=admission,
+                    login=upstream if self.remote else None,
                     base_config=network.base_config,
                 )
             )
@@ -244,7 +255,7 @@ class Launcher:
             if oracle is not None:
                 (workdir / "oracle.json").write_text(json.dumps(oracle.to_json()))
             stack.callback(reap, self.children)
-            incoming = self._invite(stack, hub, admission, groups, live) if self.remote else None
+            incoming = self._invite(stack, hub, admission, groups, live, relay_zid, upstream) if self.remote else None
             began = time.perf_counter()
             self._start_up(transport, authority, local_locator(hub.locators), admission, groups, workdir)
             self.startup_s = time.perf_counter() - began
@@ -355,7 +366,14 @@ class Launcher:
         self.children.append(start_host(args, credentials, ids, workdir, k))
 
     def _invite(
-        self, stack: ExitStack, hub: ZenohHub, admission: Admission, groups: list[list[int]], live: list[int]
+        self,
+        stack: ExitStack,
+        hub: ZenohHub,
+        admission: Admission,
+        groups: list[list[int]],
+        live: list[int],
+        relay_zid: str,
+        upstream: Credentials,
     ) -> RemoteReports:
         """Write the join file of the groups other hosts run (removed at the end) and listen for their reports."""
         users = [f"p{k}" for k in self.remote]
@@ -367,6 +385,8 @@ class Launcher:
             host_args=tuple(self._host_args(live, budget, lease_ms(len(groups)))),
             groups=tuple((admission.credentials(u), tuple(groups[k])) for u, k in zip(users, self.remote, strict=True)),
             relay=admission.credentials(RELAY),
+            relay_zid=relay_zid,
+            upstream=upstream,
         )
         incoming = RemoteReports(hub.session, self.run_id, users)
         stack.callback(incoming.close)

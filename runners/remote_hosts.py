@@ -36,6 +36,7 @@ JOIN_FORMAT = "catomnav-join"
 JOIN_VERSION = 1
 JOIN_FILE_BYTES = 4 * MIB
 RELAY = "relay"  # the member a relay of the joining host logs in as
+UPSTREAM_LOGIN = "hub"  # the login the run's hub gives a relay it connects to
 REPORT_BYTES = 16 * MIB  # a report holds a decision time per decision and a counter per Catom: bounded all the same
 LOOPBACK = "tcp/127.0.0.1:0"
 
@@ -102,7 +103,9 @@ class JoinTicket:
     hub_zid: str  # its Zenoh id (a relay knows the hub by it)
     host_args: tuple[str, ...]  # flags of every ``python -m catomnav.modules.host`` but --connect and --ids
     groups: tuple[tuple[Credentials, tuple[int, ...]], ...]
-    relay: Credentials
+    relay: Credentials  # a relay's login to the hub
+    relay_zid: str  # the Zenoh id a relay takes (the hub knows it by it when the hub connects to the relay)
+    upstream: Credentials  # the hub's login to a relay it connects to (``launch --connect``)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -114,6 +117,8 @@ class JoinTicket:
             "host_args": list(self.host_args),
             "groups": [{"user": c.user, "password": c.password, "ids": list(ids)} for c, ids in self.groups],
             "relay": {"user": self.relay.user, "password": self.relay.password},
+            "relay_zid": self.relay_zid,
+            "upstream": {"user": self.upstream.user, "password": self.upstream.password},
         }
 
     @classmethod
@@ -131,6 +136,8 @@ class JoinTicket:
                 host_args=tuple(str(a) for a in data["host_args"]),
                 groups=groups,
                 relay=Credentials.from_line(json.dumps(data["relay"]).encode()),
+                relay_zid=str(data["relay_zid"]),
+                upstream=Credentials.from_line(json.dumps(data["upstream"]).encode()),
             )
         except (KeyError, TypeError, ValueError) as error:
             raise InputFileError(f"{where}: not a join file ({error})") from None
@@ -139,11 +146,12 @@ class JoinTicket:
         return ticket
 
     def admission(self) -> Admission:
-        """What the relay of the joining host admits: these groups, and the hub by its Zenoh id."""
+        """What the relay of the joining host admits: these groups, and the hub (by its Zenoh id, or its login when
+        it connects to the relay)."""
         from ..messaging.admission import Member
 
         members = {c.user: Member(c, frozenset(ids)) for c, ids in self.groups}
-        return Admission(self.run, members, upstream=self.hub_zid)
+        return Admission(self.run, members, upstream=self.hub_zid, upstream_login=self.upstream)
 
 
 def write_ticket(path: str | os.PathLike[str], ticket: JoinTicket) -> None:
@@ -218,7 +226,12 @@ def open_relay(ticket: JoinTicket, listen: Sequence[str], base_config: str | Non
     from ..messaging.zenoh_transport import ZenohHub
 
     return ZenohHub(
-        list(listen), routers=ticket.hub, admission=ticket.admission(), login=ticket.relay, base_config=base_config
+        list(listen),
+        routers=ticket.hub,
+        admission=ticket.admission(),
+        login=ticket.relay,
+        zid=ticket.relay_zid,
+        base_config=base_config,
     )
 
 

@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -51,18 +52,24 @@ def counts(result: dict) -> tuple:
     return result["success"], result["path"], result["steps"], result["messages"], result["processes"]
 
 
-def test_a_run_over_two_hosts_through_two_loopback_routers_counts_as_one_host(tmp_path, capsys):
+@pytest.mark.parametrize("dials", ["relay-to-hub", "hub-to-relay"])
+def test_a_run_over_two_hosts_through_two_loopback_routers_counts_as_one_host(tmp_path, capsys, dials):
     assert main(["launch", *LAUNCH]) == 0
     alone = json.loads(capsys.readouterr().out)
     join_file = tmp_path / "run.join"
     hub_port, relay_port = free_port(), free_port()
-    proc = launch("--listen", f"tcp/127.0.0.1:{hub_port}", "--remote", "2", "--join-file", str(join_file))
+    extra = ["--connect", f"tcp/127.0.0.1:{relay_port}"] if dials == "hub-to-relay" else []
+    proc = launch(
+        "--listen", f"tcp/127.0.0.1:{hub_port}", "--remote", "2", "--join-file", str(join_file), "--join-timeout", "60", *extra
+    )
     try:
         wait_for(join_file, proc)
         assert os.stat(join_file).st_mode & 0o777 == 0o600
         ticket = read_ticket(join_file)
         assert ticket.hub == (f"tcp/127.0.0.1:{hub_port}",) and len(ticket.groups) == 2
-        with open_relay(ticket, [f"tcp/127.0.0.1:{relay_port}"]):  # host B's router, connected to host A's
+        if dials == "hub-to-relay":  # host B cannot reach host A: only the hub's link to the relay carries the run
+            ticket = replace(ticket, hub=(f"tcp/127.0.0.1:{free_port()}",))
+        with open_relay(ticket, [f"tcp/127.0.0.1:{relay_port}"]):  # host B's router, linked to host A's
             ended = join_run(ticket, f"tcp/127.0.0.1:{relay_port}")
         out, err = proc.communicate(timeout=120)
     finally:
@@ -92,6 +99,8 @@ def test_the_relay_admits_only_the_joined_processes_each_for_its_own_catoms(tmp_
             (),
             ((full.credentials("p1"), (1,)), (full.credentials("p2"), (2,))),
             full.credentials("relay"),
+            "1234abcd" * 4,
+            Credentials.fresh("hub"),
         )
         with open_relay(ticket, ["tcp/127.0.0.1:0"]) as relay:
             time.sleep(0.5)
@@ -113,9 +122,9 @@ def test_the_relay_admits_only_the_joined_processes_each_for_its_own_catoms(tmp_
 
 def test_a_join_file_others_may_read_is_refused(tmp_path):
     full = Admission.for_groups("rtestjoin001", [[0], [1]]).with_relay("relay", ["p1"])
-    ticket = JoinTicket(
-        "rtestjoin001", ("tcp/127.0.0.1:7447",), "abc", (), ((full.credentials("p1"), (1,)),), full.credentials("relay")
-    )
+    groups = ((full.credentials("p1"), (1,)),)
+    relay = full.credentials("relay")
+    ticket = JoinTicket("rtestjoin001", ("tcp/127.0.0.1:7447",), "abc", (), groups, relay, "ab" * 16, Credentials.fresh("hub"))
     path = tmp_path / "run.join"
     write_ticket(path, ticket)
     assert os.stat(path).st_mode & 0o777 == 0o600 and read_ticket(path) == ticket
