@@ -136,11 +136,13 @@ function chartData() {
       line: {color: "#756bb1", dash: "dot"}});
   return data;
 }
+const mostMotions = D.moves.reduce(function (most, m) { return Math.max(most, m.length / 4); }, 1);
 function chartLayout() {
   const x = at > 0 ? D.t[at - 1] : 0;
   return {margin: {l: 50, r: 50, t: 10, b: 35}, legend: {orientation: "h"},
     xaxis: {title: D.time_unit + (D.every > 1 ? " (steps merged by " + D.every + ")" : "")},
-    yaxis: {title: "messages"}, yaxis2: {title: "motions", overlaying: "y", side: "right", rangemode: "tozero"},
+    yaxis: {title: "messages"},
+    yaxis2: {title: "motions", overlaying: "y", side: "right", rangemode: "tozero", dtick: mostMotions <= 10 ? 1 : null},
     shapes: [{type: "line", x0: x, x1: x, yref: "paper", y0: 0, y1: 1, line: {color: "#000", width: 1}}]};
 }
 function info() {
