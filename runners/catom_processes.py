@@ -111,9 +111,12 @@ def reap(children: list[Child]) -> None:
                 child.proc.wait()
 
 
-def start_host(args: Sequence[str], credentials: Credentials, ids: list[int], workdir: Path, k: int) -> Child:
-    """Start Catom process ``k`` (``python -m catomnav.modules.host ARGS``); its login goes through its stdin, written
-    once and closed. Its output goes to files of ``workdir``; it dies with this process."""
+def start_host(
+    args: Sequence[str], credentials: Credentials, ids: list[int], workdir: Path, k: int, children: list[Child]
+) -> None:
+    """Start Catom process ``k`` (``python -m catomnav.modules.host ARGS``) and add it to ``children`` before any
+    Ctrl-C can stop this process; its login goes through its stdin, written once and closed. Its output goes
+    to files of ``workdir``; it dies with this process."""
     from ..modules.host import PARENT_ENV
 
     out, err = workdir / f"{k}.out", workdir / f"{k}.err"
@@ -123,7 +126,7 @@ def start_host(args: Sequence[str], credentials: Credentials, ids: list[int], wo
         proc = subprocess.Popen(
             argv, bufsize=0, stdin=subprocess.PIPE, stdout=stdout, stderr=stderr, env=env, start_new_session=True
         )
-        child = Child(proc, ids, out, err)
+        children.append(Child(proc, ids, out, err))
         assert proc.stdin is not None
         try:
             proc.stdin.write(credentials.to_line())  # unbuffered, a few dozen bytes: never blocks on a pipe
@@ -131,7 +134,6 @@ def start_host(args: Sequence[str], credentials: Credentials, ids: list[int], wo
             pass
         finally:
             proc.stdin.close()
-    return child
 
 
 def wait_children(children: Sequence[Child], timeout: float, poll_s: float = 0.2) -> bool:

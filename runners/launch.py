@@ -363,7 +363,7 @@ class Launcher:
         args = ["--connect", locator, "--ids", format_ids(ids), *self._host_args(live, startup_timeout, lease)]
         if (workdir / "oracle.json").is_file():
             args += ["--oracle", str(workdir / "oracle.json")]
-        self.children.append(start_host(args, credentials, ids, workdir, k))
+        start_host(args, credentials, ids, workdir, k, self.children)
 
     def _invite(
         self,

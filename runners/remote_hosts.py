@@ -273,7 +273,7 @@ def join_run(
         stack.callback(reap, children)
         for k, (credentials, ids) in enumerate(ticket.groups):
             args = ["--connect", where, "--ids", format_ids(ids), *ticket.host_args, "--send-report"]
-            children.append(start_host(args, credentials, list(ids), workdir, k))
+            start_host(args, credentials, list(ids), workdir, k, children)
         status(f"{len(children)} Catom process(es) joined run {ticket.run} through {where}")
         wait_children(children, timeout=float("inf"))
         return [(int(child.proc.returncode), child.stderr_tail()) for child in children]
