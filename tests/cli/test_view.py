@@ -121,3 +121,18 @@ def test_screenshot_of_the_page_shows_the_scene(tower_page, tmp_path):
     assert len(colours) > 50  # Catoms in unit colours, paths, frames and the chart
     orange = ((pixels[..., 0] > 0.9) & (pixels[..., 1] > 0.4) & (pixels[..., 1] < 0.6) & (pixels[..., 2] < 0.2)).sum()
     assert orange > 100  # unit 1's Catoms and paths are drawn in its colour
+
+
+def test_reconfigure_render_colours_the_units_and_draws_their_paths(capsys, tmp_path):
+    from matplotlib.image import imread
+
+    out = tmp_path / "r.png"
+    code, _, _ = run(capsys, "reconfigure", "--scenario", "tower-to-row", "--faults", "1", "--render", str(out))
+    pixels = imread(out)[..., :3]
+    blue = (
+        (abs(pixels[..., 0] - 0x1F / 255) < 0.06) & (abs(pixels[..., 1] - 0x77 / 255) < 0.06) & (pixels[..., 2] > 0.6)
+    ).sum()
+    orange = ((pixels[..., 0] > 0.9) & (abs(pixels[..., 1] - 0x7F / 255) < 0.08) & (pixels[..., 2] < 0.2)).sum()
+    red = ((pixels[..., 0] > 0.9) & (pixels[..., 1] < 0.15) & (pixels[..., 2] < 0.15)).sum()
+    assert code == 0 and blue > 200 and orange > 200  # unit 0 and unit 1, their Catoms and paths
+    assert red > 20  # the fault's cross
