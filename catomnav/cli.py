@@ -11,6 +11,7 @@ from . import __version__
 from .commands import COMMANDS
 from .console import EXIT_RUNTIME, EXIT_USAGE, ArgumentParser, UsageError, error_line
 from .policies.numpy_policy import PolicyFileError
+from .runners.viewer import ViewerError
 from .sim.config_xml import ConfigError
 from .sim.input_files import InputFileError
 from .sim.motion_rules import UnknownRuleError
@@ -18,7 +19,6 @@ from .sim.observation import LayoutMismatchError
 from .sim.reconfiguration_scenarios import ReconfigurationError
 from .sim.scenarios import ScenarioError
 from .sim.world import WorldError
-from .viewer import ViewerError
 
 #: Errors that mean the user's input is wrong (not a bug): one line on stderr, exit code 2.
 INPUT_ERRORS = (

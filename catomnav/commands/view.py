@@ -6,7 +6,7 @@ import argparse
 
 from ..console import EXIT_OK, int_range, output_file, stdout
 from ..runners.trace_reader import read_trace
-from ..viewer import VIEW_LIMITS, ViewerError, ViewLimits, write_view
+from ..runners.viewer import VIEW_LIMITS, ViewerError, ViewLimits, write_view
 
 DESCRIPTION = """Write one HTML page (plotly.js embedded: nothing is fetched when it is opened) that shows the structure
 of a trace in 3D and plays its run: a slider over its rounds (or motion attempts), play/pause, Catoms coloured by unit

@@ -15,7 +15,7 @@ import pytest
 
 from catomnav.cli import main
 from catomnav.runners.trace_reader import read_trace
-from catomnav.viewer import ViewLimits, view_data
+from catomnav.runners.viewer import ViewLimits, view_data
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="no chromium installed (apt-get install chromium)")

@@ -1,4 +1,4 @@
-"""The HTML and script of the ``catomnav view`` page (``catomnav.viewer`` fills in plotly.js and the run's data).
+"""The HTML and script of the ``catomnav view`` page (``runners.viewer`` fills in plotly.js and the run's data).
 
 The script keeps the Catoms' positions at the slider's step: forward it applies each step's motions,
 backward it starts again from the nearest checkpoint (one every ``CHECK`` steps). On every change it

@@ -17,9 +17,9 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
-from .runners.trace_reader import TraceEpisode
-from .sim.lattice import Cell, neighbour, world_position
-from .sim.output_files import atomic_output
+from ..sim.lattice import Cell, neighbour, world_position
+from ..sim.output_files import atomic_output
+from .trace_reader import TraceEpisode
 from .viewer_page import page_html
 
 UNIT_COLOURS = (
