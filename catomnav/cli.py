@@ -11,7 +11,6 @@ from . import __version__
 from .commands import COMMANDS
 from .console import EXIT_RUNTIME, EXIT_USAGE, ArgumentParser, UsageError, error_line
 from .policies.numpy_policy import PolicyFileError
-from .runners.viewer import ViewerError
 from .sim.config_xml import ConfigError
 from .sim.input_files import InputFileError
 from .sim.motion_rules import UnknownRuleError
@@ -31,7 +30,6 @@ INPUT_ERRORS = (
     PolicyFileError,
     LayoutMismatchError,
     InputFileError,
-    ViewerError,
 )
 
 EPILOG = """exit codes:

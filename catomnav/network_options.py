@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from .console import UsageError, float_range, int_range, output_file
-from .runners.remote_hosts import HubNetwork, check_endpoint, read_zenoh_config
+
+if TYPE_CHECKING:
+    from .runners.remote_hosts import HubNetwork
 
 
 def endpoint(text: str) -> str:
     """An argparse ``type=`` for a Zenoh endpoint (``tcp/HOST:PORT``)."""
+    from .runners.remote_hosts import check_endpoint
+
     try:
         return check_endpoint(text)
     except ValueError as error:
@@ -34,6 +39,8 @@ def add_network_arguments(p: argparse.ArgumentParser) -> None:
 
 def network_of(args: argparse.Namespace) -> HubNetwork | None:
     """The hub's network settings of ``args`` (None: the default, a hub on loopback for this host alone)."""
+    from .runners.remote_hosts import HubNetwork, read_zenoh_config
+
     given = args.listen or args.connect or args.zenoh_config or args.remote or args.join_file
     if not given:
         return None

@@ -17,6 +17,7 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
+from ..sim.input_files import InputFileError
 from ..sim.lattice import Cell, neighbour, world_position
 from ..sim.output_files import atomic_output
 from .trace_reader import TraceEpisode
@@ -31,8 +32,8 @@ MOVER_COLOUR = "#dc143c"
 DEAD_COLOUR = "#202020"
 
 
-class ViewerError(ValueError):
-    """A trace the viewer cannot show (too many Catoms, no such episode), or plotly missing."""
+class ViewerError(InputFileError):
+    """A trace the viewer cannot show (too many Catoms, no such episode), or plotly missing: exit 2."""
 
 
 @dataclass(frozen=True)
