@@ -35,7 +35,7 @@ from typing import Any, Self, cast
 
 import zenoh
 
-from .admission import Admission, Credentials, alive_key, data_key, dictionary_file, gone_key
+from .admission import Admission, Credentials, alive_key, data_key, dictionary_file, gone_key, report_key
 from .loss import NO_LOSS, LossModel
 from .messages import Message
 from .transport import Endpoint, Handler, Transport
@@ -45,6 +45,11 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:0"  # port 0: the OS picks a free port, the hub 
 DEFAULT_LEASE_MS = 2000  # a hung (not crashed) process is declared gone after about this long
 CONNECT_TIMEOUT_S = 10.0  # a client that cannot reach (or log in to) its hub by then fails to open
 QUERY_TIMEOUT_S = 5.0
+CONNECT_RETRY = {
+    "period_init_ms": 500,
+    "period_max_ms": 4000,
+    "period_increase_factor": 2,
+}  # a hub retries the routers it names
 NOT_A_NODE = -1  # the sender of a key whose last chunk is not a node id: never a message's sender
 
 DepartureCallback = Callable[[int], None]
@@ -65,26 +70,61 @@ def hub_config(
     lease_ms: int = DEFAULT_LEASE_MS,
     admission: Admission | None = None,
     dictionary: str = "",
+    login: Credentials | None = None,
+    zid: str | None = None,
 ) -> str:
     """JSON5 config of a hub: a router on ``listen``, also connected to other hosts' hubs ``routers``.
 
-    The other hubs are retried in the background (``timeout_ms: 0``), so hubs can start in any order.
+    The other hubs are retried in the background for as long as the hub runs (``timeout_ms: -1`` without
+    ``exit_on_failure``, every ``CONNECT_RETRY``), so hubs can start in any order.
     The admin space is readable so the hub can report the port it actually got (a closed hub's
     members may not query it). With ``admission``, only its members log in (passwords in the file
-    ``dictionary``) and each may speak only for its own nodes.
+    ``dictionary``) and each may speak only for its own nodes. With ``login``, the hub logs in with
+    it to the closed hubs among ``routers`` (a relay of another host, see ``runners.remote_hosts``);
+    ``zid`` fixes its Zenoh id (a relay's, which the hub it serves knows in advance).
     """
     conf: dict[str, Any] = {
         "mode": "router",
         "listen": {"endpoints": _as_list(listen)},
-        "connect": {"endpoints": list(routers), "timeout_ms": 0, "exit_on_failure": False},
+        "connect": {"endpoints": list(routers), "timeout_ms": -1, "exit_on_failure": False, "retry": CONNECT_RETRY},
         "scouting": {"multicast": {"enabled": False}, "delay": 0},  # delay: open() would wait 0.5 s for scouting
         "adminspace": {"enabled": True, "permissions": {"read": True, "write": False}},
         "transport": _lease(lease_ms),
     }
+    if zid is not None:
+        conf["id"] = zid
+    auth: dict[str, Any] = {}
     if admission is not None:
-        conf["transport"]["auth"] = {"usrpwd": {"dictionary_file": dictionary}}
+        auth["dictionary_file"] = dictionary
         conf["access_control"] = admission.access_control()
+    if login is not None:
+        auth |= login.auth_config()["usrpwd"]
+    if auth:
+        conf["transport"]["auth"] = {"usrpwd": auth}
     return json.dumps(conf)
+
+
+def with_base(config: str, base: str | None) -> zenoh.Config:
+    """``config`` (JSON) laid over the JSON5 text ``base`` (a user's Zenoh config file): every key catomnav sets
+    wins, the rest of ``base`` (TLS, interfaces, buffers...) stays. ``ValueError`` if Zenoh refuses either."""
+    if base is None:
+        return zenoh.Config.from_json5(config)
+    try:
+        merged = zenoh.Config.from_json5(base)
+        for key, value in _leaves(json.loads(config)):
+            merged.insert_json5(key, json.dumps(value))
+    except zenoh.ZError as error:
+        raise ValueError(f"the Zenoh config is not valid: {error}") from None
+    return merged
+
+
+def _leaves(tree: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """``(path, value)`` for the settings of ``tree``: objects are walked, everything else is a leaf (lists too)."""
+    out: list[tuple[str, Any]] = []
+    for key, value in tree.items():
+        path = f"{prefix}{key}"
+        out.extend(_leaves(value, path + "/") if isinstance(value, dict) and value else [(path, value)])
+    return out
 
 
 def client_config(
@@ -114,7 +154,9 @@ class ZenohHub:
     """The router session at the centre of the star.
 
     Without ``admission`` it is open: any local process may join and several runs may share it (for
-    tests and trusted set-ups). With one it is closed to all but the admission's members.
+    tests and trusted set-ups). With one it is closed to all but the admission's members. ``login``
+    is its own login to the closed hubs among ``routers``; ``base_config`` a user's Zenoh config
+    (JSON5) under these settings (see ``with_base``).
     """
 
     def __init__(
@@ -124,14 +166,17 @@ class ZenohHub:
         routers: Sequence[str] = (),
         lease_ms: int = DEFAULT_LEASE_MS,
         admission: Admission | None = None,
+        login: Credentials | None = None,
+        zid: str | None = None,
+        base_config: str | None = None,
     ) -> None:
         self.admission = admission
         if admission is None:
-            self.session = zenoh.open(zenoh.Config.from_json5(hub_config(listen, routers, lease_ms)))
+            self.session = zenoh.open(with_base(hub_config(listen, routers, lease_ms, login=login, zid=zid), base_config))
         else:
             with dictionary_file(admission) as dictionary:  # read by open, removed right after
-                config = hub_config(listen, routers, lease_ms, admission, str(dictionary))
-                self.session = zenoh.open(zenoh.Config.from_json5(config))
+                config = hub_config(listen, routers, lease_ms, admission, str(dictionary), login, zid)
+                self.session = zenoh.open(with_base(config, base_config))
         try:
             self.locators = self._listening_locators()
         except BaseException:
@@ -309,6 +354,7 @@ class ZenohTransport(Transport):
                 self._alive_changed.notify_all()
                 return
             self._alive.discard(node_id)
+            self._alive_changed.notify_all()
         self._departures.put(node_id)
         if self._on_departed is not None:
             self._on_departed(node_id)
@@ -364,6 +410,15 @@ class ZenohTransport(Transport):
         wanted = set(ids)
         with self._alive_changed:
             return self._alive_changed.wait_for(lambda: wanted <= self._alive, timeout)
+
+    def wait_gone(self, node_id: int, timeout: float) -> bool:
+        """Wait until ``node_id`` is no longer alive; ``False`` if ``timeout`` seconds pass first."""
+        with self._alive_changed:
+            return self._alive_changed.wait_for(lambda: node_id not in self._alive, timeout)
+
+    def send_report(self, user: str, report: dict[str, Any]) -> None:
+        """Put this process's end-of-run report on member ``user``'s report key (a process of another host)."""
+        self.session.put(report_key(self.run, user), json.dumps(report).encode())
 
     def departed(self, timeout: float | None = 0.0) -> int | None:
         try:

@@ -107,6 +107,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--gather-region", choices=GATHER_REGIONS, default="whole", help="what a baseline's gather covers")
     parser.add_argument("--oracle", type=Path, help="the oracle's world (JSON of OracleWorld), for --method oracle")
     parser.add_argument("--route", type=Path, help="the run's route setup (JSON: scenario and RouteSetup), for --route mm")
+    parser.add_argument(
+        "--send-report",
+        action="store_true",
+        help="also send the report to the launcher over Zenoh (a host of another machine)",
+    )
     args = parser.parse_args(argv)
     try:
         credentials = read_credentials(sys.stdin.fileno())
@@ -133,6 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         LossModel(args.loss, args.world_loss, args.loss_seed),
         RouteSetup.from_json(route["setup"]) if route else None,
         route["scenario"] if route else None,
+        args.send_report,
     )
     if report is not None:
         print(json.dumps(report), flush=True)

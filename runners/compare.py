@@ -56,6 +56,7 @@ from .episode import Episode
 from .launch import Launcher
 from .launch_config import LaunchConfig
 from .launch_result import LaunchResult
+from .trace_runs import NavigationTracer
 
 STARTS = ("auto", "fixed", "goals", "near")
 GATHERING = ("gather-astar", "local-repair")  # the methods that gather, once per gather region
@@ -248,10 +249,16 @@ def _sum_tables(tables: Iterable[dict[str, int]]) -> dict[str, int]:
     return dict(sorted(total.items()))
 
 
-def run_compare(config: CompareConfig, progress: Progress | None = None, policy: NumpyPolicy | None = None) -> dict[str, Any]:
+def run_compare(
+    config: CompareConfig,
+    progress: Progress | None = None,
+    policy: NumpyPolicy | None = None,
+    tracer: NavigationTracer | None = None,
+) -> dict[str, Any]:
     """Run every method on the same episodes; the JSON of ``catomnav compare`` (``rows`` and what was run).
 
-    ``progress(done, total, what)`` is called before each run; ``policy``: ``config.policy`` already loaded.
+    ``progress(done, total, what)`` is called before each run; ``policy``: ``config.policy`` already loaded;
+    ``tracer`` traces every run, one episode after the other.
     Raises ``LaunchError`` if a run cannot complete.
     """
     policy = policy or load_policy(config.policy)
@@ -271,7 +278,7 @@ def run_compare(config: CompareConfig, progress: Progress | None = None, policy:
                     if progress:
                         progress(done, total, f"{scenario.name}, {count} fault(s), {method}{f' ({region})' if region else ''}")
                     run = replace(launch, loss=config.loss_for(k)) if launch.loss.active else launch
-                    results.append(Launcher(run, episode=episode, policy=policy).run())
+                    results.append(Launcher(run, episode=episode, policy=policy, tracer=tracer).run())
                     done += 1
                 row = summarise(scenario.name, len(scenario.base_world), method, count, results, unreachable)
                 rows.append({**row, "route": config.route_of(method, region), "gather_region": region})

@@ -6,13 +6,32 @@ from . import (
     evaluate,
     fault_curves,
     finetune,
+    join,
     launch,
     motions,
     policy,
     reconfigure,
+    relay,
     render,
     scenario,
     train,
+    view,
 )
 
-COMMANDS = (motions, astar, scenario, render, train, finetune, evaluate, fault_curves, policy, launch, compare, reconfigure)
+COMMANDS = (
+    motions,
+    astar,
+    scenario,
+    render,
+    train,
+    finetune,
+    evaluate,
+    fault_curves,
+    policy,
+    launch,
+    compare,
+    reconfigure,
+    join,
+    relay,
+    view,
+)
