@@ -194,7 +194,7 @@ class UnitLeader:
         """A segment could start but no plan was found yet: worth trying again once the occupancy changed."""
         return self.closed is None and any(hop.plan is None and self._ready(i) for i, hop in enumerate(self.hops))
 
-    def on_hop_closed(self, step: Step) -> list[Action]:
+    def on_hop_blocked(self, step: Step) -> list[Action]:
         """A Catom of the unit found the hop of ``step`` closed: the unit stops, and the keeper hears which MM link.
 
         The Catom's own rule bounds the wait (``tuning.closed_looks``); the first report is enough.

@@ -33,7 +33,7 @@ def test_reconfigure_trace_has_a_header_a_step_per_round_and_adds_up_to_the_resu
     assert sum(len(s["motions"]) for s in episode.steps) == 292
     assert sum(sum(s["messages"].values()) for s in episode.steps) == result["messages"]["total"]
     assert episode.steps[-1]["counters"] == {"motions": 292, "messages": 2160, "module_to_module": 198, "units_moved": 2}
-    assert episode.result == result
+    assert episode.result == {k: v for k, v in result.items() if k != "schema"}  # the trace header names its own format
     first = episode.steps[0]["motions"][0]
     assert set(first) == {"module", "from", "to", "pivot"}
 
@@ -60,7 +60,7 @@ def test_launch_trace_has_a_step_per_motion_attempt_in_memory(capsys, tmp_path):
     assert episode.header["goal"] == result["goal"] and episode.header["start"] == result["path"][0]
     assert len(episode.steps) == result["steps"]
     assert [m["to"] for s in episode.steps for m in s["motions"]] == result["path"][1:]
-    assert episode.result == result
+    assert episode.result == {k: v for k, v in result.items() if k != "schema"}
 
 
 def test_compare_trace_holds_one_episode_per_run(capsys, tmp_path):
