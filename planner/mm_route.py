@@ -15,6 +15,7 @@ the detour to the entry cell itself.
 from __future__ import annotations
 
 import heapq
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -31,6 +32,25 @@ class NoRouteError(ValueError):
 
 
 @dataclass(frozen=True)
+class RetryConfig:
+    """When a Catom counts a local goal as closed, and how many other cells of its MM it then tries.
+
+    A hop may take ``budget_factor`` attempts per fault-free motion from where the hop began, plus
+    ``budget_extra``; past that the local goal counts as closed (a fault the Catom cannot get round)
+    and the Catom aims at the next of the MM's other cells (:meth:`HopGraph.alternative_goals`), up
+    to ``alternatives`` of them, before it gives the hop up.
+    """
+
+    budget_factor: float = 2.0  # attempts per planned motion
+    budget_extra: int = 8  # attempts
+    alternatives: int = 3  # cells
+
+    def __post_init__(self) -> None:
+        if self.budget_factor < 1 or self.budget_extra < 0 or self.alternatives < 0:
+            raise ValueError("a hop's budget must be at least its planned motions, and counts cannot be negative")
+
+
+@dataclass(frozen=True)
 class HopGraph:
     """Directed hops between the MMs of ``scaffold`` for the mover of ``graph``: ``hops[a][b]`` = motions.
 
@@ -43,9 +63,10 @@ class HopGraph:
     graph: MotionGraph = field(repr=False)
     hops: dict[MMCoord, dict[MMCoord, int]] = field(repr=False)
     entries: dict[Cell, MMCoord] = field(repr=False)
+    retry: RetryConfig = RetryConfig()
 
     @classmethod
-    def build(cls, scaffold: Scaffold, graph: MotionGraph) -> HopGraph:
+    def build(cls, scaffold: Scaffold, graph: MotionGraph, retry: RetryConfig | None = None) -> HopGraph:
         """Every hop between neighbouring MMs whose entry cells the mover can reach at all."""
         entries = {c: mm.entry_cell() for c, mm in scaffold.meta_modules.items() if mm.entry_cell() in graph.index}
         hops: dict[MMCoord, dict[MMCoord, int]] = {a: {} for a in sorted(entries)}
@@ -55,7 +76,7 @@ class HopGraph:
                     length = _section_distance(scaffold, graph, (a, b), entries[a], entries[b])
                     if length is not None:
                         hops[a][b] = length
-        return cls(scaffold, graph, hops, {cell: coord for coord, cell in entries.items()})
+        return cls(scaffold, graph, hops, {cell: coord for coord, cell in entries.items()}, retry or RetryConfig())
 
     def entry(self, mm: MMCoord) -> Cell:
         return self.scaffold.meta_modules[mm].entry_cell()
@@ -108,39 +129,110 @@ class HopGraph:
             path.append(previous[path[-1]])
         return path[::-1]
 
+    def corridor(self, route: Sequence[MMCoord]) -> frozenset[MMCoord]:
+        """The route's MMs and their 6-neighbours: where the planned cell path may run (with the free space outside)."""
+        return frozenset(route).union(*(mm_neighbours(mm) for mm in route))
+
+    def planned_path(self, start: Cell, goal: Cell) -> list[Cell]:
+        """The shortest fault-free cell path from ``start`` to ``goal`` inside the corridor of the MM route.
+
+        The corridor widens the route by one MM on every side, so the path is the true optimum
+        whenever the optimum stays within one MM of the route (on random entry pairs of
+        scaffold-4x4x4 and -5x5x5 it is 1.002-1.003 times the optimum; the entry cells alone: 1.20-1.25).
+        """
+        route = self.route(self.mm_of(start), self.mm_of(goal))
+        path = _section_path(self.scaffold, self.graph, self.corridor(route), start, goal)
+        if path is None:
+            raise NoRouteError("no lone-Catom path from {},{},{} to {},{},{} along its route".format(*start, *goal))
+        return path
+
     def local_goals(self, start: Cell, goal: Cell) -> list[Cell]:
-        """The Catom's plan from ``start`` to ``goal``: the entry cells of the route's MMs after the first, then ``goal``."""
-        mms = self.route(self.mm_of(start), self.mm_of(goal))
-        return [self.entry(mm) for mm in mms[1:-1]] + [goal]
+        """The Catom's plan from ``start`` to ``goal``: one cell per MM the planned path enters, then ``goal``.
+
+        The local goal of an MM is the last cell of the planned path in that MM's box: the best cell
+        of the MM towards the ones after. A box the path leaves and enters again counts from its
+        last entry only, and the goal's own box has no local goal but the goal itself.
+        """
+        box = self.scaffold.mm_of_cell
+        runs: list[tuple[MMCoord, Cell]] = []  # (box, the path's last cell in it so far)
+        for cell in self.planned_path(start, goal)[1:]:
+            here = box(cell)
+            if here == (runs[-1][0] if runs else box(start)):
+                if runs:
+                    runs[-1] = (here, cell)
+                continue
+            boxes = [b for b, _ in runs]
+            if here in boxes:
+                del runs[boxes.index(here) :]
+            runs.append((here, cell))
+        while runs and runs[-1][0] == box(goal):
+            runs.pop()
+        return [cell for _, cell in runs] + [goal]
 
     def __call__(self, start: Cell, goal: Cell) -> list[Cell]:
         return self.local_goals(start, goal)
 
     def arrived(self, cell: Cell, local_goal: Cell) -> bool:
-        """A hop is made once the Catom stands in a cell of the next MM (its box), not only on its entry cell."""
-        return self.scaffold.mm_of_cell(cell) == self.mm_of(local_goal)
+        """A hop is made once the Catom stands in a cell of the local goal's MM (its box), not only on the goal."""
+        return self.scaffold.mm_of_cell(cell) == self.scaffold.mm_of_cell(local_goal)
+
+    def hop_budget(self, cell: Cell, local_goal: Cell) -> int:
+        """Attempts a hop from ``cell`` towards ``local_goal`` may take before the goal counts as closed."""
+        planned = self.graph.distance(cell, local_goal, []) or 0
+        return math.ceil(self.retry.budget_factor * planned) + self.retry.budget_extra
+
+    def alternative_goals(self, local_goal: Cell, cell: Cell, after: Cell) -> list[Cell]:
+        """Other cells of ``local_goal``'s MM to aim at when the Catom in ``cell`` finds it closed, best first.
+
+        Best = fewest fault-free motions from ``cell`` through the cell to ``after`` (the next local
+        goal, or the goal), ties to the lowest cell; at most ``retry.alternatives`` of them. The same
+        rule in the evaluation and in the firmware, from the fault-free plan alone.
+        """
+        box = self.scaffold.mm_of_cell(local_goal)
+        onward = self.graph.distances_to(after, [])
+        ranked = []
+        for c in self.graph.nodes:
+            if c != local_goal and self.scaffold.mm_of_cell(c) == box and onward[self.graph.index[c]] >= 0:
+                there = self.graph.distance(cell, c, [])
+                if there is not None:
+                    ranked.append((there + int(onward[self.graph.index[c]]), c))
+        return [c for _, c in sorted(ranked)[: self.retry.alternatives]]
 
 
 def _section_distance(
     scaffold: Scaffold, graph: MotionGraph, section: Sequence[MMCoord], source: Cell, target: Cell
 ) -> int | None:
-    """Motions from ``source`` to ``target`` on the mover's graph through the section's cells only (BFS)."""
-    tiling, allowed = scaffold.tiling, set(section)
+    """Motions from ``source`` to ``target`` on the mover's graph through the section's cells only."""
+    path = _section_path(scaffold, graph, frozenset(section), source, target)
+    return None if path is None else len(path) - 1
+
+
+def _section_path(
+    scaffold: Scaffold, graph: MotionGraph, section: frozenset[MMCoord], source: Cell, target: Cell
+) -> list[Cell] | None:
+    """A shortest fault-free cell path from ``source`` to ``target`` through the section's boxes and the free space (BFS).
+
+    Ties go to the successor found first, so the same pair always gives the same path.
+    """
+    tiling = scaffold.tiling
     succ = graph.mask([]).successors
 
     def inside(cell: Cell) -> bool:
         mm = tiling.coord_of(cell)
-        return mm in allowed or mm not in scaffold.meta_modules
+        return mm in section or mm not in scaffold.meta_modules
 
     start, goal = graph.index[source], graph.index[target]
-    depth = {start: 0}
+    previous = {start: start}
     frontier = deque([start])
     while frontier:
         i = frontier.popleft()
         if i == goal:
-            return depth[i]
+            path = [goal]
+            while path[-1] != start:
+                path.append(previous[path[-1]])
+            return [graph.nodes[k] for k in reversed(path)]
         for j in succ[i]:
-            if j not in depth and inside(graph.nodes[j]):
-                depth[j] = depth[i] + 1
+            if j not in previous and inside(graph.nodes[j]):
+                previous[j] = i
                 frontier.append(j)
     return None

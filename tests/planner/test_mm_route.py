@@ -51,12 +51,55 @@ def test_a_route_is_made_of_hops_and_is_the_cheapest_in_motions(block3):
         assert block3.route((0, 0, 0), goal) == route  # ties always broken the same way
 
 
-def test_the_plan_lists_the_entry_cells_of_the_route_then_the_goal(block3):
+def _pairs(graph: HopGraph, goals):
+    return [(a, b) for a in goals for b in goals if a != b and graph.graph.distance(a, b) is not None]
+
+
+def test_the_planned_path_is_a_walk_of_the_lone_catom_within_one_motion_of_the_true_optimum(block3):
+    goals = NavigationEnv("scaffold-3x3x3").goals
+    exact = 0
+    for start, goal in _pairs(block3, goals):
+        path = block3.planned_path(start, goal)
+        assert path[0] == start and path[-1] == goal
+        assert all(b in block3.graph.successors(a, []) for a, b in zip(path, path[1:], strict=False))
+        extra = len(path) - 1 - block3.graph.distance(start, goal)
+        assert 0 <= extra <= 1
+        exact += extra == 0
+    assert exact == 636  # of 650 pairs; the other 14 leave the corridor of their MM route for one motion less
+
+
+def test_on_paper_3mm_every_planned_path_has_the_a_star_length():
+    graph = hop_graph("paper-3mm")
+    pairs = _pairs(graph, NavigationEnv("paper-3mm").goals)
+    assert len(pairs) == 110
+    assert all(len(graph.planned_path(a, b)) - 1 == graph.graph.distance(a, b) for a, b in pairs)
+
+
+def test_the_plan_has_one_local_goal_per_mm_the_path_enters_its_last_cell_there_then_the_goal(block3):
     start, goal = block3.entry((0, 0, 0)), block3.entry((2, 2, 2))
-    route = block3.route((0, 0, 0), (2, 2, 2))
+    path = block3.planned_path(start, goal)
     plan = block3(start, goal)
-    assert plan == [block3.entry(mm) for mm in route[1:-1]] + [goal] and len(plan) == len(route) - 1
+    box = block3.scaffold.mm_of_cell
+    assert plan[-1] == goal and all(cell in path for cell in plan)
+    boxes = [box(cell) for cell in plan[:-1]]
+    assert len(set(boxes)) == len(boxes) and box(start) not in boxes and box(goal) not in boxes
+    for cell in plan[:-1]:  # the path's last cell in that box
+        after = path[path.index(cell) + 1 :]
+        assert box(cell) not in map(box, after)
     assert block3.arrived(plan[0], plan[0]) and not block3.arrived(start, plan[0])
+    assert block3.local_goals(start, goal) == plan  # the same plan every time
+
+
+def test_a_closed_local_goal_has_other_cells_of_its_mm_best_first_towards_the_hop_after(block3):
+    start, goal = block3.entry((0, 0, 0)), block3.entry((2, 2, 2))
+    plan = block3(start, goal)
+    others = block3.alternative_goals(plan[0], start, plan[1])
+    box = block3.scaffold.mm_of_cell
+    assert 0 < len(others) <= block3.retry.alternatives and plan[0] not in others
+    assert all(box(c) == box(plan[0]) for c in others)
+    cost = [block3.graph.distance(start, c) + block3.graph.distance(c, plan[1]) for c in others]
+    assert cost == sorted(cost)
+    assert block3.hop_budget(start, plan[0]) == 2 * block3.graph.distance(start, plan[0]) + 8
 
 
 def test_an_mm_no_lone_catom_reaches_has_no_route():
