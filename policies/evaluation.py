@@ -17,6 +17,7 @@ import numpy as np
 
 from ..sim.fault_model import FaultModel
 from ..sim.faults import ConnectorFault, DeadModule, Fault, FaultyCell
+from ..sim.hop_plan import Router
 from ..sim.lattice import Cell
 from ..sim.navigation_env import NavigationEnv
 from .numpy_policy import NumpyPolicy
@@ -29,17 +30,6 @@ class Agent(Protocol):
 
     def act(self, env: NavigationEnv, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int | None:
         """The next action, or None to give up (the episode then ends as a failure)."""
-
-
-class Router(Protocol):
-    """A planner's route for one navigation: the local goals from ``start``, the last one being ``goal``."""
-
-    name: str
-
-    def __call__(self, start: Cell, goal: Cell) -> Sequence[Cell]: ...
-
-    def arrived(self, cell: Cell, local_goal: Cell) -> bool:
-        """Whether a Catom in ``cell`` has made the hop towards ``local_goal`` (not asked of the final goal)."""
 
 
 class PolicyAgent:
@@ -110,27 +100,19 @@ def run_episode(
 ) -> dict[str, Any]:
     """One episode; with a ``router`` the agent is aimed at one local goal of the route's plan at a time.
 
-    A hop ends when the router says the Catom has arrived (towards this local goal or a later one
-    of the plan, never the final goal: the episode ends there). ``info["hops"]`` counts the plan's hops.
+    The environment follows the plan (:class:`~catomnav.sim.hop_plan.HopPlan`): a hop ends when the
+    router says the Catom has arrived (towards this local goal or a later one of the plan, never the
+    final goal: the episode ends there). ``info["hops"]`` counts the plan's hops.
     """
-    obs, info = env.reset(seed=seed, options=options)
-    hops = list(router(info["path"][0], info["goal"])) if router else [info["goal"]]
-    count = len(hops)
-    if count > 1:
-        obs = env.aim(hops[0])
+    obs, info = env.reset(seed=seed, options={**options, "router": router} if router is not None else options)
     agent.begin(env, info)
     while True:
         action = agent.act(env, obs, info)
         if action is None:
-            return {**info, "success": False, "gave_up": True, "hops": count}
+            return {**info, "success": False, "gave_up": True}
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
-            return {**info, "hops": count}
-        here = info["path"][-1]
-        done = [k for k, hop in enumerate(hops[:-1]) if router and router.arrived(here, hop)]
-        if done:
-            hops = hops[done[-1] + 1 :]
-            obs = env.aim(hops[0])
+            return info
 
 
 def episode_options(env: NavigationEnv, goal: Cell, rng: np.random.Generator) -> dict[str, Any]:
@@ -145,13 +127,17 @@ def episode_options(env: NavigationEnv, goal: Cell, rng: np.random.Generator) ->
 def greedy_paths(agent: Agent, env: NavigationEnv, router: Router | None = None) -> dict[tuple[Cell, Cell], list[Cell]]:
     """The fault-free path ``agent`` takes (along ``router``'s routes, if any) for every (start, goal) pair of the env."""
     starts = env.goals if env.start_mode == "goals" else (env.scenario.start,)
-    paths = {}
-    for goal in env.goals:
-        for start in starts:
-            if start != goal and env.graph.distance(start, goal) is not None:
-                options = {"goal": goal, "start": start, "faults": []}
-                paths[(start, goal)] = run_episode(agent, env, options, router=router)["path"]
-    return paths
+    return {
+        (start, goal): greedy_path(agent, env, start, goal, router)
+        for goal in env.goals
+        for start in starts
+        if start != goal and env.graph.distance(start, goal) is not None
+    }
+
+
+def greedy_path(agent: Agent, env: NavigationEnv, start: Cell, goal: Cell, router: Router | None = None) -> list[Cell]:
+    """The fault-free path ``agent`` takes from ``start`` to ``goal`` (along ``router``'s route, if any)."""
+    return run_episode(agent, env, {"goal": goal, "start": start, "faults": []}, router=router)["path"]
 
 
 @dataclass
@@ -231,15 +217,16 @@ def evaluate(
     rng = np.random.default_rng(seed)
     records: dict[Cell, list[dict[str, Any]]] = {g: [] for g in goals}
     samples: list[list[str]] = []
-    nominal = (
-        greedy_paths(path_agent or agent, env, router) if fault_model is not None and fault_model.protocol == "on-path" else {}
-    )
+    on_path = fault_model is not None and fault_model.protocol == "on-path"
+    nominal: dict[tuple[Cell, Cell], list[Cell]] = {}  # the fault-free paths, each pair's computed when first drawn
     for k in range(n):
         goal = goals[k % len(goals)]
         options = episode_options(env, goal, rng)
-        start = tuple(options.get("start", env.scenario.start))
+        start: Cell = tuple(options.get("start", env.scenario.start))  # type: ignore[assignment]
+        if on_path and (start, goal) not in nominal and start != goal and env.graph.distance(start, goal) is not None:
+            nominal[(start, goal)] = greedy_path(path_agent or agent, env, start, goal, router)
         if fault_model is not None:
-            schedule = fault_model.sample(rng, env.graph, start, goal, nominal.get((start, goal)))  # type: ignore[arg-type]
+            schedule = fault_model.sample(rng, env.graph, start, goal, nominal.get((start, goal)))
             options["faults"] = schedule
             samples.append([describe_fault(f) for f in schedule.all])
         info = run_episode(agent, env, options, seed=seed + k, router=router)

@@ -11,6 +11,7 @@ from gymnasium import spaces
 
 from .fault_model import FaultModel, FaultSchedule
 from .faults import Fault
+from .hop_plan import HopPlan, Router
 from .lattice import Cell
 from .motion_graph import MotionGraph
 from .motion_rules import DEFAULT_RULE, motion_rules
@@ -72,13 +73,20 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
     random (``start="goals"``, the paper's proposed extension); a goal drawn from the scenario's
     goals (another one than the start); faults drawn by the fault model, if any.
 
+    ## Routes
+    With a ``router`` (a planner's route, computed before the run: ``catomnav.planner.mm_route``),
+    the Catom navigates hop by hop: the observation's goal is the local goal of the plan
+    (:class:`~catomnav.sim.hop_plan.HopPlan`), the final goal on the last hop; the reward and the
+    episode's end stay those of the final goal. ``info["hops"]`` is the plan's number of hops.
+
     ## Episode End
     Terminated on reaching the goal, or when no action is left (``info["stuck"]``, so that an
     all-false mask never reaches the learner). Truncated after ``max_steps`` attempts.
 
     ## Arguments
     ``scenario`` (name or :class:`Scenario`), ``goals`` (override), ``start``, ``max_steps``,
-    ``reward`` (:class:`RewardConfig`), ``layout``, ``rule`` (a physical motion rule), ``fault_model``.
+    ``reward`` (:class:`RewardConfig`), ``layout``, ``rule`` (a physical motion rule), ``fault_model``,
+    ``router`` (default: none, towards the goal directly; ``reset`` option ``router`` for one episode).
     """
 
     metadata = {"render_modes": []}
@@ -94,6 +102,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         layout: str = DEFAULT_LAYOUT,
         rule: str = DEFAULT_RULE,
         fault_model: FaultModel | None = None,
+        router: Router | None = None,
     ) -> None:
         self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
         if start not in ("fixed", "goals"):
@@ -108,6 +117,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self.max_steps = max_steps
         self.reward_config = reward or RewardConfig()
         self.fault_model = fault_model
+        self.router = router
         world = self.scenario.world()
         self.graph = MotionGraph(world, self.scenario.mover, rule)
         self.goals: tuple[Cell, ...] = tuple(goals) if goals is not None else self.scenario.goals
@@ -126,6 +136,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._resolved = self.graph.resolve(())
         self._goal: Cell = self.goals[0]
         self._memory = NavigationMemory(self.scenario.start, self._goal)
+        self._plan = HopPlan(None, self.scenario.start, self._goal)
         self._choices: Choices | None = None
 
     # --- what the Catom sees ---------------------------------------------------------------
@@ -182,7 +193,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._distances = GoalDistances.to(self.graph, self._goal, self._faults)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Options: ``goal``, ``start`` (cells), ``faults`` (a list of faults or a :class:`FaultSchedule`)."""
+        """Options: ``goal``, ``start`` (cells), ``faults`` (a list of faults or a :class:`FaultSchedule`), ``router``."""
         super().reset(seed=seed)
         options = options or {}
         rng = self.np_random
@@ -197,7 +208,8 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         for name, cell in (("goal", self._goal), ("start", start)):
             if cell not in self.graph.index:
                 raise ValueError("{} {},{},{} is not a cell the mover can reach".format(name, *cell))
-        self._memory = NavigationMemory(start, self._goal)  # type: ignore[arg-type]
+        self._plan = HopPlan(options.get("router", self.router), start, self._goal)  # type: ignore[arg-type]
+        self._memory = NavigationMemory(start, self._plan.local_goal)  # type: ignore[arg-type]
         schedule = options.get("faults")
         if schedule is None and self.fault_model is not None:
             schedule = self.fault_model.sample(rng, self.graph, start, self._goal)  # type: ignore[arg-type]
@@ -217,10 +229,12 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         before = self._distances(memory.cell)
         target = self._choices.targets[index]
         invalid = target is None
+        hop_made = False
         if target is not None and self.graph.index.get(target, -1) in self._succ[self.graph.index[memory.cell]]:
             revisit = memory.moved(target)
             log.motions += 1
             log.path.append(target)
+            hop_made = self._plan.advance(target)
         elif target is not None:
             memory.refused(target)
             log.denials += 1
@@ -228,6 +242,9 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         else:
             memory.steps += 1  # a masked action: a failed attempt, nothing learnt
             revisit = True
+        if not hop_made:
+            self._plan.attempted(memory.cell)
+        memory.goal = self._plan.local_goal
         for fault in self._schedule.appearing_at(memory.steps):
             self._set_faults((*self._faults, fault))
         reached = memory.cell == self._goal
@@ -240,7 +257,8 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
 
     def _info(self, stuck: bool, invalid: bool) -> dict[str, Any]:
         memory = self._memory
-        return self._log.info(self._distances.exact(memory.cell), memory.steps, stuck, invalid, self._faults)
+        info = self._log.info(self._distances.exact(memory.cell), memory.steps, stuck, invalid, self._faults)
+        return {**info, "hops": self._plan.hops, "hop_retries": self._plan.retries}
 
 
 gym.register(id="catomnav/Navigate-v0", entry_point=f"{__name__}:NavigationEnv")
