@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from ..sim.fault_model import FaultModel
+from ..sim.hop_plan import Router
 from ..sim.lattice import Cell
 from ..sim.multi_navigation_env import MultiNavigationEnv
 from ..sim.navigation_env import NavigationEnv, RewardConfig
@@ -78,6 +79,8 @@ class TrainConfig:
     extra_scenarios: tuple[str, ...] = ()
     extra_envs: int = 0  # how many of the n_envs environments (taken round-robin over extra_scenarios)
     extra_max_steps: int = 100
+    route: str = "direct"  # "mm": the extra scenarios pose the hop task (the episode follows the planner's MM route)
+    extra_faults: bool = False  # every other extra environment draws the faults too (on its A* path)
 
     def fault_model(self, paths: Mapping[tuple[Cell, Cell], Sequence[Cell]] | None = None) -> FaultModel | None:
         """Faults of the fault-tolerance fine-tuning; ``paths`` are the nominal paths faults go on."""
@@ -113,12 +116,34 @@ class LearnerEnv(gym.Wrapper):
         return mask
 
 
-def make_env(config: TrainConfig, fault_model: FaultModel | None = None, extra: str | None = None) -> NavigationEnv:
-    """An environment of the main scenario, or of the extra scenario ``extra`` (random starts, fault-free)."""
+RouterFactory = Callable[[NavigationEnv], Router]
+
+
+def make_env(
+    config: TrainConfig,
+    fault_model: FaultModel | None = None,
+    extra: str | None = None,
+    router_for: RouterFactory | None = None,
+) -> NavigationEnv:
+    """An environment of the main scenario, or of the extra scenario ``extra`` (random starts; faults only if given).
+
+    With ``config.route == "mm"`` an extra scenario's episodes follow the route ``router_for(env)`` plans
+    (the hop task); the planner lives above this package, so the caller hands its factory in.
+    """
     if extra is not None:
-        return NavigationEnv(
-            extra, start="goals", max_steps=config.extra_max_steps, reward=config.reward, layout=config.layout
+        env = NavigationEnv(
+            extra,
+            start="goals",
+            max_steps=config.extra_max_steps,
+            reward=config.reward,
+            layout=config.layout,
+            fault_model=fault_model,
         )
+        if config.route != "direct":
+            if router_for is None:
+                raise ValueError(f"route {config.route!r} needs a router factory")
+            env.router = router_for(env)
+        return env
     return NavigationEnv(
         config.scenario,
         goals=config.goals,
@@ -130,8 +155,13 @@ def make_env(config: TrainConfig, fault_model: FaultModel | None = None, extra: 
     )
 
 
-def make_vec_env(config: TrainConfig, clock: list[float], faults: FaultModel | None = None) -> DummyVecEnv:
-    """``n_envs`` environments: the main scenario's first (a share fault-free if faults are drawn), then the extra ones."""
+def make_vec_env(
+    config: TrainConfig, clock: list[float], faults: FaultModel | None = None, router_for: RouterFactory | None = None
+) -> DummyVecEnv:
+    """``n_envs`` environments: the main scenario's first (a share fault-free if faults are drawn), then the extra ones.
+
+    The extra ones are fault-free, or with ``config.extra_faults`` every other one draws the faults.
+    """
     if config.extra_envs and not config.extra_scenarios or not 0 <= config.extra_envs < config.n_envs:
         raise ValueError("extra_envs needs extra_scenarios and must leave at least one environment for the main scenario")
     n_main = config.n_envs - config.extra_envs
@@ -140,8 +170,12 @@ def make_vec_env(config: TrainConfig, clock: list[float], faults: FaultModel | N
     for k in range(config.n_envs):
         model = None if k < n_clean else faults
         extra = config.extra_scenarios[(k - n_main) % len(config.extra_scenarios)] if k >= n_main else None
+        if extra is not None:  # the main scenario's nominal paths are not theirs: faults go on their A* paths
+            model = replace(model, paths=None) if model is not None and config.extra_faults and (k - n_main) % 2 else None
         factories.append(
-            lambda model=model, extra=extra: LearnerEnv(Monitor(make_env(config, model, extra)), clock, config.reward_scale)
+            lambda model=model, extra=extra: LearnerEnv(
+                Monitor(make_env(config, model, extra, router_for)), clock, config.reward_scale
+            )
         )
     vec = DummyVecEnv(factories)
     vec.seed(config.seed)
@@ -164,7 +198,11 @@ class EntropySchedule(BaseCallback):
 
 
 class GreedyEvaluation(BaseCallback):
-    """Every ``every`` steps: export the actor to numpy and evaluate it greedily on every goal (in ``env``)."""
+    """Every ``every`` steps: export the actor to numpy and evaluate it greedily on every goal (in ``env``).
+
+    With ``snapshot`` (a file path), each exported actor is also written there, so that a run cut
+    short still leaves its latest policy.
+    """
 
     def __init__(
         self,
@@ -173,8 +211,10 @@ class GreedyEvaluation(BaseCallback):
         curve: list[dict[str, Any]],
         log: Callable[[str], None],
         env: NavigationEnv | MultiNavigationEnv | None = None,
+        snapshot: Path | None = None,
     ) -> None:
         super().__init__()
+        self.snapshot = snapshot
         self.config = config
         self.every = every
         self.curve = curve
@@ -185,6 +225,9 @@ class GreedyEvaluation(BaseCallback):
 
     def evaluate_now(self) -> EvaluationReport:
         policy = export_actor(self.model.policy, self.env.observer.layout)
+        if self.snapshot is not None:
+            self.snapshot.parent.mkdir(parents=True, exist_ok=True)
+            policy.save(self.snapshot)
         report = evaluate(PolicyAgent(policy), self.env, seed=self.config.seed)
         point = {
             "steps": int(self.num_timesteps),
@@ -256,24 +299,28 @@ def learn(
     extra_callbacks: list[BaseCallback] | None = None,
     make_vec: Callable[[list[float]], VecEnv] | None = None,
     make_evaluation: Callable[[list[dict[str, Any]], Callable[[str], None]], GreedyEvaluation] | None = None,
+    router_for: RouterFactory | None = None,
 ) -> TrainResult:
     """Train a model from ``make_model(env, out_dir)`` for ``config.steps`` steps; write the run to ``out_dir``.
 
     ``faults`` (default: none) are drawn in the training environments but a share
     ``config.fault_free_share`` of them, as fault-tolerant fine-tuning does. ``make_vec(clock)`` and
     ``make_evaluation(curve, log)`` replace the training environments and the evaluation callback
-    (the multi-agent form, ``multi_agent.learn_multi_agent``).
+    (the multi-agent form, ``multi_agent.learn_multi_agent``); ``router_for`` plans the routes of the
+    hop task (``config.route``).
     """
     th.set_num_threads(1)
     out = Path(out_dir) if out_dir is not None else None
     clock = [0.0]
-    env = make_vec(clock) if make_vec is not None else make_vec_env(config, clock, faults)
+    env = make_vec(clock) if make_vec is not None else make_vec_env(config, clock, faults, router_for)
     model = make_model(env, out) if make_model is not None else build_model(env, out, config)
     if model.tensorboard_log is None:
         model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's own leaves an empty /tmp/SB3-<time> per run
     curve: list[dict[str, Any]] = []
     evaluation = (
-        make_evaluation(curve, log) if make_evaluation is not None else GreedyEvaluation(config, config.eval_every, curve, log)
+        make_evaluation(curve, log)
+        if make_evaluation is not None
+        else GreedyEvaluation(config, config.eval_every, curve, log, snapshot=out / "latest-policy.npz" if out else None)
     )
     callbacks = CallbackList(
         [EntropySchedule(config.ent_coef_start, config.ent_coef_end, config.steps), evaluation, *(extra_callbacks or [])]

@@ -7,7 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..console import add_fault_placement_arguments, fault_count, float_range, probability, stdout
-from .train import add_training_arguments, config_from, report, training_modules
+from .train import add_training_arguments, config_from, hop_router, report, training_modules
 
 
 def _fault_count(text: str) -> int | tuple[int, int]:
@@ -33,6 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--from", dest="source", default="default", help="run directory, policy.npz, or 'default'")
     p.add_argument("--faults", type=_fault_count, default=(1, 3), metavar="K", help="faults per episode, K or LOW-HIGH (1-3)")
     add_fault_placement_arguments(p)
+    p.add_argument(
+        "--extra-faults",
+        action="store_true",
+        help="every other extra-scenario environment draws the faults too (on its A* path); default: they stay fault-free",
+    )
     p.add_argument("--fault-free-share", type=probability, default=0.2, help="share of fault-free environments (default: 0.2)")
     p.add_argument("--kl-coef", type=float_range(0.0, 1000.0), default=0.05, help="weight of the KL penalty (default: 0.05)")
     add_training_arguments(p, 300_000)
@@ -50,8 +55,11 @@ def run(args: argparse.Namespace) -> int:
         fault_protocol=args.protocol,
         mid_episode=args.mid_episode,
         fault_free_share=args.fault_free_share,
+        extra_faults=args.extra_faults,
     )
     out = Path(args.out)
-    result = finetune(config, args.source, args.kl_coef, out, progress_bar=not args.no_progress, log=stdout.print)
+    result = finetune(
+        config, args.source, args.kl_coef, out, progress_bar=not args.no_progress, log=stdout.print, router_for=hop_router
+    )
     report(result, out)
     return 0

@@ -54,6 +54,13 @@ def add_training_arguments(p: argparse.ArgumentParser, steps: int) -> None:
     )
     p.add_argument("--extra-max-steps", type=max_steps, default=100, help="step limit in the extra scenarios (default: 100)")
     p.add_argument(
+        "--route",
+        choices=("direct", "mm"),
+        default="direct",
+        help="direct: the extra scenarios pose the goal (default); mm: the hop task, their episodes follow the"
+        " planner's meta-module route (scaffolds only)",
+    )
+    p.add_argument(
         "--eval-every", type=int_range(1, 10**9), default=10_000, help="steps between greedy evaluations (default: 10,000)"
     )
     p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard logs to DIR/tensorboard")
@@ -95,6 +102,11 @@ def config_from(args: argparse.Namespace):
         raise UsageError("--extra-scenario and --extra-envs go together, with fewer extra environments than --n-envs")
     for name in [args.scenario, *args.extra_scenario]:
         get_scenario(name)
+    if args.route != "direct" and not args.extra_scenario:
+        raise UsageError("--route mm trains on the extra scenarios: give --extra-scenario and --extra-envs")
+    for name in args.extra_scenario if args.route != "direct" else ():
+        if get_scenario(name).scaffold is None:
+            raise UsageError(f"--route mm needs scenarios made of meta-modules; {name} has none")
     return TrainConfig(
         scenario=args.scenario,
         steps=args.steps,
@@ -112,7 +124,16 @@ def config_from(args: argparse.Namespace):
         extra_scenarios=tuple(args.extra_scenario),
         extra_envs=args.extra_envs,
         extra_max_steps=args.extra_max_steps,
+        route=args.route,
     )
+
+
+def hop_router(env):
+    """The planner's MM route on an environment's scaffold: the router of the hop task (``--route mm``)."""
+    from ..planner.mm_route import HopGraph
+
+    assert env.scenario.scaffold is not None
+    return HopGraph.build(env.scenario.scaffold, env.graph)
 
 
 def training_modules():
@@ -149,7 +170,9 @@ def run(args: argparse.Namespace) -> int:
     training = training_modules()
     config = config_from(args)
     out = Path(args.out)
-    result = training.learn(config, out, progress_bar=not args.no_progress, log=lambda line: stdout.print(line))
+    result = training.learn(
+        config, out, progress_bar=not args.no_progress, log=lambda line: stdout.print(line), router_for=hop_router
+    )
     report(result, out)
     return 0
 
