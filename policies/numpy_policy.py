@@ -128,14 +128,22 @@ class NumpyPolicy:
         return cls(weights, biases, layout, meta)
 
 
-def default_policy_bytes() -> bytes:
-    return resources.files(__package__).joinpath("data/default.npz").read_bytes()
+SHIPPED_POLICIES = {"direct": "default.npz", "mm": "hop.npz"}  # the file ``default`` names, by route
 
 
-def load_policy(path: str | os.PathLike[str]) -> NumpyPolicy:
-    """Load ``default`` (shipped in the package), a policy file, or a training run directory."""
+def default_policy_bytes(route: str = "direct") -> bytes:
+    return resources.files(__package__).joinpath(f"data/{SHIPPED_POLICIES[route]}").read_bytes()
+
+
+def load_policy(path: str | os.PathLike[str], route: str = "direct") -> NumpyPolicy:
+    """Load ``default`` (shipped in the package), a policy file, or a training run directory.
+
+    ``default`` is the shipped policy of the ``route``: the paper's task (``direct``, towards the
+    goal) or the hop task (``mm``, hop by hop along the planner's meta-module route).
+    """
     if str(path) == DEFAULT_POLICY:
-        return NumpyPolicy.from_bytes(default_policy_bytes(), "the default policy")
+        name = "the default policy" if route == "direct" else f"the default policy of route {route}"
+        return NumpyPolicy.from_bytes(default_policy_bytes(route), name)
     p = Path(path)
     if p.is_dir():
         p = p / "policy.npz"

@@ -38,7 +38,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         " without faults); episodes whose faults make the goal unreachable are counted apart.",
     )
     p.add_argument("--scenario", default="paper-3mm", help="scenario (default: paper-3mm)")
-    p.add_argument("--policy", default="default", help="policy.npz, a training run directory, or 'default' (shipped)")
+    p.add_argument(
+        "--policy",
+        default="default",
+        help="policy.npz, a training run directory, or 'default' (shipped; with --route mm the hop-trained one)",
+    )
     p.add_argument("--episodes", type=episodes, help="number of episodes, cycling over the goals (default: one per goal)")
     p.add_argument("--seed", type=seed, default=0, help="seed of starts and fault draws (default: 0)")
     p.add_argument("--start", choices=("fixed", "goals"), default="fixed", help="the scenario's start, or random goals")
@@ -66,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def evaluate_agents(args: argparse.Namespace) -> list[EvaluationReport]:
-    policy = PolicyAgent(load_policy(args.policy))
+    policy = PolicyAgent(load_policy(args.policy, args.route))
     env = NavigationEnv(args.scenario, start=args.start, layout=policy.policy.layout.name, max_steps=args.max_steps)
     router = None
     if args.route == "mm":

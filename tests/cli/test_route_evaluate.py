@@ -2,9 +2,14 @@
 
 import json
 
+from importlib import resources
+
 import pytest
 
 from catomnav.cli import main
+
+DEFAULT_FILE = resources.files("catomnav.policies").joinpath("data/default.npz")
+LENGTH_BOUND = 1.3
 
 EPISODES = ["--scenario", "scaffold-3x3x3", "--start", "goals", "--episodes", "12", "--max-steps", "200", "--json"]
 
@@ -40,8 +45,14 @@ def test_route_mm_with_multi_agent_is_refused(capsys):
     assert "--route" in capsys.readouterr().err
 
 
-def test_route_mm_on_paper_3mm_routes_goals_beside_the_structure_and_keeps_its_result(capsys):
-    direct = evaluate(capsys, "--json")
+def test_route_mm_on_paper_3mm_routes_goals_beside_the_structure_and_reaches_all_of_them(capsys):
     routed = evaluate(capsys, "--json", "--route", "mm")
-    assert routed["route"] == "mm" and routed["success_rate"] == 1.0
-    assert routed["mean_length"] == direct["mean_length"] and routed["optimal_goals"] == direct["optimal_goals"]
+    assert routed["route"] == "mm" and routed["success_rate"] == 1.0 and routed["mean_hops"] > 1
+    assert routed["length_ratio"] <= 1.1
+
+
+def test_route_mm_loads_the_shipped_hop_policy_and_keeps_near_the_optimum(capsys):
+    hop = evaluate(capsys, *EPISODES[:5], "40", *EPISODES[6:], "--route", "mm")
+    paper = evaluate(capsys, *EPISODES[:5], "40", *EPISODES[6:], "--route", "mm", "--policy", str(DEFAULT_FILE))
+    assert hop["success_rate"] == 1.0 and hop["length_ratio"] <= LENGTH_BOUND
+    assert hop["length_ratio"] < paper["length_ratio"]  # the paper's policy, not trained on hops, goes further
