@@ -105,6 +105,8 @@ def run_episode(
     final goal: the episode ends there). ``info["hops"]`` counts the plan's hops.
     """
     obs, info = env.reset(seed=seed, options={**options, "router": router} if router is not None else options)
+    if not env.action_masks().any():  # the faults leave no motion from the start: over before it began
+        return {**info, "stuck": True}
     agent.begin(env, info)
     while True:
         action = agent.act(env, obs, info)

@@ -1,7 +1,6 @@
 """``catomnav evaluate --route``: hop by hop along the planner's MM route, and direct left as it was."""
 
 import json
-
 from importlib import resources
 
 import pytest
