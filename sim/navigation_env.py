@@ -175,11 +175,6 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
                 out.append((self.observer.observe(cell, goal, choices, view.occupancy.copy(), {cell}), choices.mask))
         return out
 
-    def aim(self, local_goal: Cell) -> dict[str, np.ndarray]:
-        """Ask the question towards ``local_goal`` (the end of a route's hop); the episode still ends at its goal."""
-        self._memory.goal = local_goal
-        return self._observe()
-
     def action_masks(self) -> np.ndarray:
         """Valid actions in the current state (what sb3-contrib's MaskablePPO asks for)."""
         assert self._choices is not None, "call reset() first"
