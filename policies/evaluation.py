@@ -102,7 +102,7 @@ def run_episode(
 
     The environment follows the plan (:class:`~catomnav.sim.hop_plan.HopPlan`): a hop ends when the
     router says the Catom has arrived (towards this local goal or a later one of the plan, never the
-    final goal: the episode ends there). ``info["hops"]`` counts the plan's hops.
+    final goal: the episode ends there). ``info["hops"]`` counts the plan's hops (absent without a router).
     """
     obs, info = env.reset(seed=seed, options={**options, "router": router} if router is not None else options)
     if not env.action_masks().any():  # the faults leave no motion from the start: over before it began
@@ -272,7 +272,7 @@ def evaluate(
         else {"count": fault_model.count, "kind": fault_model.kind, "protocol": fault_model.protocol},
         unreachable=sum(g.unreachable for g in per_goal),
         route="direct" if router is None else router.name,
-        mean_hops=_mean([float(i["hops"]) for i in all_reachable]),
+        mean_hops=_mean([float(i.get("hops", 1)) for i in all_reachable]),
         length_ratio=sum(i["motions"] for i in successes) / optimum if optimum else None,
         fault_samples=samples,
     )

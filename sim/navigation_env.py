@@ -77,7 +77,8 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
     With a ``router`` (a planner's route, computed before the run: ``catomnav.planner.mm_route``),
     the Catom navigates hop by hop: the observation's goal is the local goal of the plan
     (:class:`~catomnav.sim.hop_plan.HopPlan`), the final goal on the last hop; the reward and the
-    episode's end stay those of the final goal. ``info["hops"]`` is the plan's number of hops.
+    episode's end stay those of the final goal. ``info["hops"]`` is the plan's number of hops and
+    ``info["hop_retries"]`` how often a closed local goal was replaced (both only with a router).
 
     ## Episode End
     Terminated on reaching the goal, or when no action is left (``info["stuck"]``, so that an
@@ -253,6 +254,8 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
     def _info(self, stuck: bool, invalid: bool) -> dict[str, Any]:
         memory = self._memory
         info = self._log.info(self._distances.exact(memory.cell), memory.steps, stuck, invalid, self._faults)
+        if self._plan.router is None:
+            return info
         return {**info, "hops": self._plan.hops, "hop_retries": self._plan.retries}
 
 

@@ -54,7 +54,7 @@ def test_the_env_follows_the_plan_and_reports_hops_and_retries(env, router):
     start, goal = router.entry((0, 0, 0)), router.entry((2, 2, 2))
     local = router(start, goal)[0]
     direct, info = env.reset(options={"start": start, "goal": goal, "faults": [FaultyCell(local)]})
-    assert info["hops"] == 1
+    assert "hops" not in info and "hop_retries" not in info  # direct: the info it always had
     obs, info = env.reset(options={"start": start, "goal": goal, "faults": [FaultyCell(local)], "router": router})
     assert info["hops"] == len(router(start, goal)) and info["hop_retries"] == 0
     assert list(obs["goal"]) != list(direct["goal"])  # aimed at the local goal, not the goal
