@@ -12,6 +12,7 @@ from gymnasium import spaces
 from .env_render import RENDER_MODES, EnvRenderer, Frame, RenderConfig, check_render_mode
 from .fault_model import FaultModel, FaultSchedule
 from .faults import Fault, FaultyCell
+from .hop_plan import HopPlan, Router
 from .lattice import Cell
 from .motion_graph import MotionGraph
 from .motion_rules import DEFAULT_RULE, motion_rules
@@ -73,6 +74,13 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
     random (``start="goals"``, the paper's proposed extension); a goal drawn from the scenario's
     goals (another one than the start); faults drawn by the fault model, if any.
 
+    ## Routes
+    With a ``router`` (a planner's route, computed before the run: ``catomnav.planner.mm_route``),
+    the Catom navigates hop by hop: the observation's goal is the local goal of the plan
+    (:class:`~catomnav.sim.hop_plan.HopPlan`), the final goal on the last hop; the reward and the
+    episode's end stay those of the final goal. ``info["hops"]`` is the plan's number of hops and
+    ``info["hop_retries"]`` how often a closed local goal was replaced (both only with a router).
+
     ## Episode End
     Terminated on reaching the goal, or when no action is left (``info["stuck"]``, so that an
     all-false mask never reaches the learner). Truncated after ``max_steps`` attempts.
@@ -82,6 +90,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
     ``reward`` (:class:`RewardConfig`), ``layout``, ``rule`` (a physical motion rule), ``fault_model``,
     ``render_mode`` (``"rgb_array"``: :meth:`render` returns the picture; ``"human"``: a matplotlib
     window, drawn off screen when there is no display), ``render`` (a :class:`RenderConfig`).
+    ``router`` (default: none, towards the goal directly; ``reset`` option ``router`` for one episode).
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": RenderConfig().fps}
@@ -99,6 +108,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         fault_model: FaultModel | None = None,
         render_mode: str | None = None,
         render: RenderConfig | None = None,
+        router: Router | None = None,
     ) -> None:
         self.render_mode = check_render_mode(render_mode)
         self._renderer = EnvRenderer(render_mode, render) if render_mode is not None else None
@@ -117,6 +127,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self.max_steps = max_steps
         self.reward_config = reward or RewardConfig()
         self.fault_model = fault_model
+        self.router = router
         world = self.scenario.world()
         self.graph = MotionGraph(world, self.scenario.mover, rule)
         self.goals: tuple[Cell, ...] = tuple(goals) if goals is not None else self.scenario.goals
@@ -136,6 +147,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._goal: Cell = self.goals[0]
         self._memory = NavigationMemory(self.scenario.start, self._goal)
         self._log = TripLog(self._goal, [self.scenario.start], None)
+        self._plan = HopPlan(None, self.scenario.start, self._goal)
         self._choices: Choices | None = None
 
     # --- what the Catom sees ---------------------------------------------------------------
@@ -174,11 +186,6 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
                 out.append((self.observer.observe(cell, goal, choices, view.occupancy.copy(), {cell}), choices.mask))
         return out
 
-    def aim(self, local_goal: Cell) -> dict[str, np.ndarray]:
-        """Ask the question towards ``local_goal`` (the end of a route's hop); the episode still ends at its goal."""
-        self._memory.goal = local_goal
-        return self._observe()
-
     def action_masks(self) -> np.ndarray:
         """Valid actions in the current state (what sb3-contrib's MaskablePPO asks for)."""
         assert self._choices is not None, "call reset() first"
@@ -192,7 +199,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._distances = GoalDistances.to(self.graph, self._goal, self._faults)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Options: ``goal``, ``start`` (cells), ``faults`` (a list of faults or a :class:`FaultSchedule`)."""
+        """Options: ``goal``, ``start`` (cells), ``faults`` (a list of faults or a :class:`FaultSchedule`), ``router``."""
         super().reset(seed=seed)
         options = options or {}
         rng = self.np_random
@@ -207,7 +214,8 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         for name, cell in (("goal", self._goal), ("start", start)):
             if cell not in self.graph.index:
                 raise ValueError("{} {},{},{} is not a cell the mover can reach".format(name, *cell))
-        self._memory = NavigationMemory(start, self._goal)  # type: ignore[arg-type]
+        self._plan = HopPlan(options.get("router", self.router), start, self._goal)  # type: ignore[arg-type]
+        self._memory = NavigationMemory(start, self._plan.local_goal)  # type: ignore[arg-type]
         schedule = options.get("faults")
         if schedule is None and self.fault_model is not None:
             schedule = self.fault_model.sample(rng, self.graph, start, self._goal)  # type: ignore[arg-type]
@@ -229,10 +237,12 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         before = self._distances(memory.cell)
         target = self._choices.targets[index]
         invalid = target is None
+        hop_made = False
         if target is not None and self.graph.index.get(target, -1) in self._succ[self.graph.index[memory.cell]]:
             revisit = memory.moved(target)
             log.motions += 1
             log.path.append(target)
+            hop_made = self._plan.advance(target)
         elif target is not None:
             memory.refused(target)
             log.denials += 1
@@ -240,6 +250,9 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         else:
             memory.steps += 1  # a masked action: a failed attempt, nothing learnt
             revisit = True
+        if not hop_made:
+            self._plan.attempted(memory.cell)
+        memory.goal = self._plan.local_goal
         for fault in self._schedule.appearing_at(memory.steps):
             self._set_faults((*self._faults, fault))
         reached = memory.cell == self._goal
@@ -254,7 +267,10 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
 
     def _info(self, stuck: bool, invalid: bool) -> dict[str, Any]:
         memory = self._memory
-        return self._log.info(self._distances.exact(memory.cell), memory.steps, stuck, invalid, self._faults)
+        info = self._log.info(self._distances.exact(memory.cell), memory.steps, stuck, invalid, self._faults)
+        if self._plan.router is None:
+            return info
+        return {**info, "hops": self._plan.hops, "hop_retries": self._plan.retries}
 
     # --- pictures --------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:

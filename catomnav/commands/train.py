@@ -71,6 +71,13 @@ def add_training_arguments(p: argparse.ArgumentParser, steps: int, out_required:
     )
     p.add_argument("--extra-max-steps", type=max_steps, default=100, help="step limit in the extra scenarios (default: 100)")
     p.add_argument(
+        "--route",
+        choices=("direct", "mm"),
+        default="direct",
+        help="direct: the extra scenarios pose the goal (default); mm: the hop task, their episodes follow the"
+        " planner's meta-module route (scaffolds only)",
+    )
+    p.add_argument(
         "--eval-every", type=int_range(1, 10**9), default=10_000, help="steps between greedy evaluations (default: 10,000)"
     )
     p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard logs to DIR/tensorboard")
@@ -125,6 +132,11 @@ def config_from(args: argparse.Namespace):
         raise UsageError("--extra-scenario and --extra-envs go together, with fewer extra environments than --n-envs")
     for name in [args.scenario, *args.extra_scenario]:
         get_scenario(name)
+    if args.route != "direct" and not args.extra_scenario:
+        raise UsageError("--route mm trains on the extra scenarios: give --extra-scenario and --extra-envs")
+    for name in args.extra_scenario if args.route != "direct" else ():
+        if get_scenario(name).scaffold is None:
+            raise UsageError(f"--route mm needs scenarios made of meta-modules; {name} has none")
     return TrainConfig(
         scenario=args.scenario,
         steps=args.steps,
@@ -143,7 +155,16 @@ def config_from(args: argparse.Namespace):
         extra_scenarios=tuple(args.extra_scenario),
         extra_envs=args.extra_envs,
         extra_max_steps=args.extra_max_steps,
+        route=args.route,
     )
+
+
+def hop_router(env):
+    """The planner's MM route on an environment's scaffold: the router of the hop task (``--route mm``)."""
+    from ..planner.mm_route import HopGraph
+
+    assert env.scenario.scaffold is not None
+    return HopGraph.build(env.scenario.scaffold, env.graph)
 
 
 def training_modules():
@@ -198,7 +219,7 @@ def run(args: argparse.Namespace) -> int:
     config = config_from(args)
     out = Path(args.out)
     with step_progress(args, config.steps) as shown:
-        result = training.learn(config, out, log=lambda line: stdout.print(line), **shown)
+        result = training.learn(config, out, log=lambda line: stdout.print(line), router_for=hop_router, **shown)
     report(result, out)
     return 0
 
@@ -231,7 +252,9 @@ def run_resume(args: argparse.Namespace) -> int:
     out = Path(args.resume)
     stdout.print(f"resuming {out} from {checkpoint.model.name}: {checkpoint.steps:,} of {config.steps:,} steps done")
     with step_progress(args, config.steps, checkpoint.steps) as shown:
-        result = training.learn(config, out, log=lambda line: stdout.print(line), resume=checkpoint, **shown)
+        result = training.learn(
+            config, out, log=lambda line: stdout.print(line), resume=checkpoint, router_for=hop_router, **shown
+        )
     report(result, out)
     return 0
 
