@@ -118,7 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as error:
         print(f"python -m catomnav.modules.host: stdin: {error} (the launcher passes this process's login)", file=sys.stderr)
         return EXIT_RUNTIME
-    policy = load_policy(args.policy)
+    policy = load_policy(args.policy, "mm" if args.route else "direct")  # ``default`` is the shipped policy of the task
     settings = PilotSettings(
         args.method, args.gather_radius, args.repair_radius, args.gather_timeout, args.gather_replies, args.gather_region
     )

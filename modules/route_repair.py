@@ -94,9 +94,9 @@ class RoutePlanner:
             drop(DropReason.DUPLICATE)
             self.endpoint.send(again)
             return
-        if msg.here not in self.hops.hops or msg.into not in self.hops.hops.get(msg.here, {}):
-            drop(DropReason.CONTRADICTS)  # no such hop in the plan's model
-            return
+        if msg.here not in self.hops.hops or msg.here == msg.into:
+            drop(DropReason.CONTRADICTS)  # the plan's model has no such MM to route from (``into`` may be a box
+            return  # beside the structure: the planned corridor path may cut through the free space)
         self.closed.add((msg.here, msg.into))
         try:
             plan = plan_route(

@@ -104,10 +104,12 @@ class HopGraph:
         """The MMs from ``start`` to ``goal`` (both included) on the fewest motions, then the fewest hops.
 
         Dijkstra on (motions, hops, MM coordinates), so equal routes are always broken the same way;
-        the ``closed`` hops (a route repair's: reported closed by a fault) are not taken.
+        the ``closed`` hops (a route repair's: reported closed by a fault) are not taken, nor is any
+        other hop into an MM a closed hop led into (but the goal's): the Catom could not get in there.
         """
         if start not in self.hops or goal not in self.hops:
             raise NoRouteError(f"meta-module {start if start not in self.hops else goal} has no hop a lone Catom can make")
+        avoid = {into for _, into in closed} - {start, goal}
         best: dict[MMCoord, tuple[int, int]] = {start: (0, 0)}
         previous: dict[MMCoord, MMCoord] = {}
         queue = [(0, 0, start)]
@@ -118,7 +120,7 @@ class HopGraph:
             if (motions, count) > best[mm]:
                 continue
             for nxt, length in self.hops[mm].items():
-                if (mm, nxt) in closed:
+                if (mm, nxt) in closed or nxt in avoid:
                     continue
                 cost = (motions + length, count + 1)
                 if nxt not in best or cost < best[nxt]:
@@ -144,7 +146,8 @@ class HopGraph:
         scaffold-4x4x4 and -5x5x5 it is 1.002-1.003 times the optimum; the entry cells alone: 1.20-1.25).
         """
         route = self.route(self.mm_of(start), self.mm_of(goal), closed)
-        path = _section_path(self.scaffold, self.graph, self.corridor(route), start, goal)
+        avoid = {into for _, into in closed} - {self.scaffold.mm_of_cell(start), self.scaffold.mm_of_cell(goal)}
+        path = _section_path(self.scaffold, self.graph, self.corridor(route) - avoid, start, goal)
         if path is None:
             raise NoRouteError("no lone-Catom path from {},{},{} to {},{},{} along its route".format(*start, *goal))
         return path

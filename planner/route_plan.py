@@ -78,19 +78,24 @@ def _cell(value: Sequence[int]) -> Cell:
 def plan_route(hops: HopGraph, start: Cell, goal: Cell, *, closed: Collection[Link] = (), alternatives: int = 2) -> RoutePlan:
     """The plan from ``start`` to ``goal`` avoiding the ``closed`` links (a repair starts at the entry cell of its MM).
 
-    The local goals are the ``hops.local_goals`` of the route (the evaluation's), each hop but the
+    The local goals are the ``hops.local_goals`` of the route (the evaluation's: one per MM box the
+    planned corridor path enters), each hop's motions its stretch of that path, each hop but the
     last with up to ``alternatives`` other cells of its MM a lone Catom can stand in, nearest the
-    entry cell first. Raises :class:`~catomnav.planner.mm_route.NoRouteError` when no route avoids ``closed``.
+    local goal first. Raises :class:`~catomnav.planner.mm_route.NoRouteError` when no route avoids ``closed``.
     """
-    mms = hops.route(hops.mm_of(start), hops.mm_of(goal), closed=closed)
-    cells = hops.local_goals(start, goal, closed=closed)
-    if len(mms) == 1:
-        return RoutePlan(mms[0], (Hop(mms[0], (goal,), 0),), hops.scaffold.tiling.first_seed)
-    planned = []
-    for k, (mm, cell) in enumerate(zip(mms[1:], cells, strict=True)):
-        others = () if k == len(cells) - 1 else _other_cells(hops, mm, cell, alternatives)
-        planned.append(Hop(mm, (cell, *others), hops.hops[mms[k]][mm]))
-    return RoutePlan(mms[0], tuple(planned), hops.scaffold.tiling.first_seed)
+    path = hops.planned_path(start, goal, closed)
+    cells = hops.local_goals(start, goal, closed)
+    box = hops.scaffold.mm_of_cell
+    origin = hops.mm_of(start)
+    if cells == [goal] and box(goal) == box(start):
+        return RoutePlan(origin, (Hop(box(goal), (goal,), len(path) - 1),), hops.scaffold.tiling.first_seed)
+    planned, before = [], 0
+    for k, cell in enumerate(cells):
+        at = path.index(cell)  # a shortest path visits a cell once
+        others = () if k == len(cells) - 1 else _other_cells(hops, box(cell), cell, alternatives)
+        planned.append(Hop(box(cell), (cell, *others), at - before))
+        before = at
+    return RoutePlan(origin, tuple(planned), hops.scaffold.tiling.first_seed)
 
 
 def _other_cells(hops: HopGraph, mm: MMCoord, entry: Cell, count: int) -> tuple[Cell, ...]:

@@ -261,7 +261,7 @@ def run_compare(
     ``tracer`` traces every run, one episode after the other.
     Raises ``LaunchError`` if a run cannot complete.
     """
-    policy = policy or load_policy(config.policy)
+    policy = policy or load_policy(config.policy, config.route)
     plan = []
     for name in config.scenarios:
         scenario = get_scenario(name)

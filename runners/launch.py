@@ -118,7 +118,7 @@ class Launcher:
         """Load the policy, draw the episode and plan its route: bad input fails here (``ValueError``s), before
         anything starts."""
         if self.policy is None:
-            self.policy = load_policy(self.config.policy)
+            self.policy = load_policy(self.config.policy, self.config.route)
         if self.episode is None:
             self.episode = draw_episode(self.config)
         if self.config.route == "mm" and self.route is None:
