@@ -8,7 +8,6 @@ very same situation from memory, since the searches ask the same often; its owne
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Sequence
 from functools import cache
 
@@ -17,6 +16,7 @@ import numpy as np
 from ..sim.lattice import Cell
 from ..sim.motion_rules import EMPTY, OCCUPIED, MotionRules
 from ..sim.world import StateArray
+from .reach_tables import RegionTable, flat_rules
 
 Reach = dict[Cell, int]  # reachable cell -> number of motions
 
@@ -37,6 +37,66 @@ def motion_targets(states: StateArray, rules: MotionRules, cell: Cell, no_pivot:
     return out
 
 
+def _search(
+    states: StateArray,
+    rules: MotionRules,
+    start: Cell,
+    region: frozenset[Cell],
+    blocked: frozenset[tuple[Cell, Cell]],
+    refill: bool,
+    no_pivot: frozenset[Cell],
+    goal: Cell | None = None,
+) -> tuple[RegionTable, list[list[int]], dict[int, int]]:
+    """Breadth first from ``start`` in flat indices: the region's table, the indices reached at each depth (the start's
+    first) and each one's parent.
+
+    The order of discovery, hence every depth and parent, is that of a cell-by-cell breadth-first
+    search asking :func:`motion_targets` (one static occupancy for every cell but the start, whose
+    own motions never read its cell). Stops once ``goal`` is reached.
+    """
+    tables = flat_rules(states, rules)
+    table = tables.region(states, region)
+    flat = states.flat
+    index = states.index(start)
+    before = flat[index]
+    flat[index] = EMPTY
+    try:
+        first = tables.moves(tables.parity(index), tables.neighbourhood(states, index))
+        if refill:
+            flat[index] = OCCUPIED
+        rows = table.neighbourhoods(states)
+    finally:
+        flat[index] = before
+    position, parity, width, moves = table.position, table.parity, tables.width, tables.moves
+    avoid = {states.index(c) for c in no_pivot} if no_pivot else None
+    denied = {(states.index(a), states.index(b)) for a, b in blocked} if blocked else None
+    target = None if goal is None else states.index(goal)
+    parent = {index: index}
+    frontier = [index]
+    levels = [frontier]
+    while frontier:
+        reached = []
+        for i in frontier:
+            if i == index:
+                options = first
+            else:
+                row = position[i]
+                options = moves(parity[row], rows[row * width : (row + 1) * width])
+            for dt, dp in options:
+                t = i + dt
+                if t in parent or t not in position:
+                    continue
+                if avoid is not None and i + dp in avoid or denied is not None and (i, t) in denied:
+                    continue
+                parent[t] = i
+                reached.append(t)
+                if t == target:
+                    return table, [*levels, reached], parent
+        frontier = reached
+        levels.append(frontier)
+    return table, levels, parent
+
+
 def reachable(
     states: StateArray,
     rules: MotionRules,
@@ -55,24 +115,13 @@ def reachable(
     needs nothing of the other cells but that they be empty, a way that pivots only on the others
     stays open when they go.
     """
-    index = states.index(start)
-    before = states.flat[index]
-    states.flat[index] = EMPTY
-    try:
-        depth = {start: 0}
-        frontier = deque([start])
-        while frontier:
-            cell = frontier.popleft()
-            if refill and cell != start:
-                states.flat[index] = OCCUPIED
-            d = depth[cell] + 1
-            for t in motion_targets(states, rules, cell, no_pivot):
-                if t in region and t not in depth and (cell, t) not in blocked:
-                    depth[t] = d
-                    frontier.append(t)
-        return depth
-    finally:
-        states.flat[index] = before
+    table, levels, _ = _search(states, rules, start, region, blocked, refill, no_pivot)
+    cells, position = table.cells, table.position
+    depth = {start: 0}
+    for d in range(1, len(levels)):
+        for i in levels[d]:
+            depth[cells[position[i]]] = d
+    return depth
 
 
 @cache
@@ -161,32 +210,26 @@ def shortest_path(
         return [start]
     if taken is not None:
         no_pivot = no_pivot | {taken}
-    index = states.index(start)
-    before = states.flat[index]
-    states.flat[index] = EMPTY
     filled = None if taken is None or taken == start else states.index(taken)
     held = None if filled is None else states.flat[filled]
     if filled is not None:
         states.flat[filled] = OCCUPIED
     try:
-        parent: dict[Cell, Cell] = {start: start}
-        frontier = deque([start])
-        while frontier:
-            cell = frontier.popleft()
-            for t in motion_targets(states, rules, cell, no_pivot):
-                if t in region and t not in parent and (cell, t) not in blocked:
-                    parent[t] = cell
-                    if t == goal:
-                        path = [t]
-                        while path[-1] != start:
-                            path.append(parent[path[-1]])
-                        return path[::-1]
-                    frontier.append(t)
-        return None
+        table, _, parent = _search(states, rules, start, region, blocked, False, no_pivot, goal)
     finally:
-        states.flat[index] = before
         if filled is not None:
             states.flat[filled] = held
+    end = states.index(goal)
+    if end not in parent:
+        return None
+    cells, position = table.cells, table.position
+    path = [goal]
+    i = parent[end]
+    while i != parent[i]:
+        path.append(cells[position[i]])
+        i = parent[i]
+    path.append(start)
+    return path[::-1]
 
 
 def leaving_order(

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 from functools import cache
 from importlib import resources
 
+import numpy as np
+
 from .lattice import NEIGHBOUR_OFFSETS, Cell, opposite
 
 EMPTY, OCCUPIED, OUTSIDE = 0, 1, 2
@@ -205,6 +207,7 @@ class MotionRules:
             self.pivot_offsets.append(tuple(pivots))
             self.target_offsets.append(tuple(targets))
         self._cache: list[dict[bytes, tuple[int, ...]]] = [{}, {}]
+        self._tables = [_LinkTables.of(self._checks[p], len(self._offsets[p])) for p in (0, 1)]
 
     def clear_cache(self) -> None:
         """Forget every evaluated neighbourhood (for cold-start measurements)."""
@@ -236,8 +239,50 @@ class MotionRules:
     def _evaluate(self, parity: int, s: bytes) -> tuple[int, ...]:
         if self._mover_blocked(parity, s):
             return ()
-        # the pivot test first, inline: it rejects most links without a call
-        return tuple(c.link for c in self._checks[parity] if s[c.pivot] == OCCUPIED and c.holds(s))
+        return self._tables[parity].feasible(s)
+
+
+@dataclass(frozen=True)
+class _LinkTables:
+    """Every link's tests of one parity as arrays, to test all links of a neighbourhood in a few numpy operations.
+
+    A link holds when its pivot cell is occupied, its target empty, none of its must-be-empty cells
+    occupied and none of its opposite pairs around T both occupied. The last two count, per link,
+    the occupied cells and pairs it forbids: one product of the neighbourhood's occupied cells and
+    pairs by a (cells + pairs) x links incidence matrix.
+    """
+
+    links: np.ndarray  # link index per column
+    pivot: np.ndarray  # neighbourhood position of each link's pivot
+    target: np.ndarray
+    pair_a: np.ndarray  # the distinct opposite pairs, first and second positions
+    pair_b: np.ndarray
+    forbidden: np.ndarray  # (positions + pairs) x links, 1.0 where the link needs that cell empty or that pair not full
+
+    @classmethod
+    def of(cls, checks: tuple[_LinkCheck, ...], width: int) -> _LinkTables:
+        distinct = sorted({pair for c in checks for pair in c.pairs})
+        row = {pair: width + k for k, pair in enumerate(distinct)}
+        forbidden = np.zeros((width + len(distinct), len(checks)), dtype=np.float32)
+        for col, c in enumerate(checks):
+            forbidden[list(c.must_be_empty), col] = 1.0
+            forbidden[[row[pair] for pair in c.pairs], col] = 1.0
+        return cls(
+            np.array([c.link for c in checks], dtype=np.intp),
+            np.array([c.pivot for c in checks], dtype=np.intp),
+            np.array([c.target for c in checks], dtype=np.intp),
+            np.array([p[0] for p in distinct], dtype=np.intp),
+            np.array([p[1] for p in distinct], dtype=np.intp),
+            forbidden,
+        )
+
+    def feasible(self, s: bytes) -> tuple[int, ...]:
+        """The links the neighbourhood ``s`` allows, in increasing order."""
+        states = np.frombuffer(s, dtype=np.uint8)
+        occupied = (states == OCCUPIED).astype(np.float32)
+        present = np.concatenate((occupied, occupied[self.pair_a] * occupied[self.pair_b]))
+        ok = (present @ self.forbidden == 0) & (occupied[self.pivot] > 0) & (states[self.target] == EMPTY)
+        return tuple(self.links[ok].tolist())
 
 
 def _rel(cell: Cell, origin: Cell) -> Cell:
