@@ -1,10 +1,13 @@
-"""Meta-module reconfiguration: rounds per second and wall time, in memory and over Zenoh, same counts on both."""
+"""Meta-module reconfiguration: rounds per second and wall time, in memory and over Zenoh, same counts on both; then
+the speed runs (wall time per round and peak memory of ltoc1, ltoc, humanoid, humanoid3d and the ~10,000-Catom
+scale test, each in a fresh process, beside the earlier figures: ``reconfigure_speed``)."""
 
 from __future__ import annotations
 
 from typing import Any
 
 from common import report
+from reconfigure_speed import speed_rows
 
 from catomnav.runners.reconfiguration import ReconfigureConfig, ReconfigureResult, run_reconfiguration
 
@@ -43,7 +46,8 @@ def main() -> None:
             (f"{name}: zenoh wall (s), rounds/s", f"{zenoh['wall_s']:.2f}, {zenoh['rounds_per_s']:,.0f}", ""),
             (f"{name}: same counts on both transports", str(same), "True"),
         ]
-    report("reconfigure", rows, data)
+    speed, data["speed"] = speed_rows()
+    report("reconfigure", rows + speed, data)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ ANCHORS = {  # the best original runs: rounds, rotations, messages (humanoid: fe
     "humanoid": (1575, None, 167884),
 }
 FAULT_SCENARIOS = ("tower-to-row", "ltoc1")
-SLOW = ("humanoid3d",)
+SLOW = ("humanoid3d", "ltoc1-on-block")
 
 Job = tuple[str, str, int, str]  # scenario, method, faults, fault kind
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cache, cached_property
 
 from ..sim.lattice import Cell, connected_without, neighbours, world_position
 from ..sim.motion_rules import DEFAULT_RULE, EMPTY, OCCUPIED, MotionRules, motion_rules
@@ -66,9 +66,13 @@ class SearchLimits:
             raise ValueError(f"lookahead_bridges must be in 0..max_bridges ({self.max_bridges}), got {self.lookahead_bridges}")
 
 
+@cache
+def _position(cell: Cell) -> tuple[float, float, float]:
+    return world_position(cell, 1.0)
+
+
 def _distance(a: Cell, b: Cell) -> float:
-    pa, pb = world_position(a, 1.0), world_position(b, 1.0)
-    return math.dist(pa, pb)
+    return math.dist(_position(a), _position(b))
 
 
 @dataclass(frozen=True)

@@ -57,7 +57,7 @@ class FlatRules:
         self.reads = tuple(np.array([flat(o) for o in rules.offsets(p)], dtype=np.intp) for p in (0, 1))
         pairs = (zip(rules.target_offsets[p], rules.pivot_offsets[p], strict=True) for p in (0, 1))
         self._deltas = tuple(tuple((flat(t), flat(q)) for t, q in links) for links in pairs)
-        self._moves: tuple[dict[bytes, tuple[Move, ...]], dict[bytes, tuple[Move, ...]]] = ({}, {})
+        self.known: tuple[dict[bytes, tuple[Move, ...]], dict[bytes, tuple[Move, ...]]] = ({}, {})  # what moves() found
         self._regions: dict[frozenset[Cell], RegionTable] = {}
 
     def parity(self, index: int) -> int:
@@ -65,7 +65,7 @@ class FlatRules:
 
     def moves(self, parity: int, neighbourhood: bytes) -> tuple[Move, ...]:
         """The motions ``neighbourhood`` allows a Catom of that parity, as flat deltas, in link order."""
-        table = self._moves[parity]
+        table = self.known[parity]
         found = table.get(neighbourhood)
         if found is None:
             deltas = self._deltas[parity]

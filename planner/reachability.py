@@ -67,7 +67,7 @@ def _search(
         rows = table.neighbourhoods(states)
     finally:
         flat[index] = before
-    position, parity, width, moves = table.position, table.parity, tables.width, tables.moves
+    position, parity, width, moves, known = table.position, table.parity, tables.width, tables.moves, tables.known
     avoid = {states.index(c) for c in no_pivot} if no_pivot else None
     denied = {(states.index(a), states.index(b)) for a, b in blocked} if blocked else None
     target = None if goal is None else states.index(goal)
@@ -81,7 +81,9 @@ def _search(
                 options = first
             else:
                 row = position[i]
-                options = moves(parity[row], rows[row * width : (row + 1) * width])
+                at = row * width
+                nb = rows[at : at + width]
+                options = known[parity[row]].get(nb) or moves(parity[row], nb)
             for dt, dp in options:
                 t = i + dt
                 if t in parent or t not in position:

@@ -1,7 +1,8 @@
 """Meta-module reconfiguration scenarios: an initial and a target set of MMs on one tiling.
 
 The built-in scenarios ship as package data (``data/reconfigurations.json``): two small cases of
-this project and the inputs of the original RePoSt/ASAPs code, each with its source. Users give
+this project, the inputs of the original RePoSt/ASAPs code, each with its source, and a scale test
+generated from two of those shapes and a large block (``ltoc1-on-block``, about 10,000 Catoms). Users give
 their own MM sets as JSON files in the format below; ``--initial`` and ``--target`` may also name a
 built-in scenario, whose initial (resp. target) set is then used.
 
@@ -187,13 +188,34 @@ def load_mm_set(path: str | os.PathLike[str]) -> MMSet:
     return parse_mm_set(document, where)
 
 
+def _box(x0: int, x1: int, y0: int, y1: int, z0: int, z1: int) -> list[list[int]]:
+    """The unfilled MMs of a box of MM coordinates, bounds included."""
+    return [[x, y, z, 0] for x in range(x0, x1 + 1) for y in range(y0, y1 + 1) for z in range(z0, z1 + 1)]
+
+
+def _shapes(entry: dict) -> tuple[list, list]:
+    """A built-in's initial and target MM lists: as listed, or generated.
+
+    A generated entry (``"generated": {"from": NAME, "boxes": [[x0, x1, y0, y1, z0, z1], ...], "mms": [...]}``)
+    takes the two shapes of the built-in ``NAME`` and adds to both the MMs that stay: the boxes of
+    MM coordinates (bounds included) and the listed MMs.
+    """
+    spec = entry.get("generated")
+    if spec is None:
+        return entry["initial"], entry["target"]
+    base = _data()["scenarios"][spec["from"]]
+    staying = [m for box in spec["boxes"] for m in _box(*box)] + [[*m, 0] for m in spec["mms"]]
+    return base["initial"] + staying, base["target"] + staying
+
+
 def _built_in(name: str) -> ReconfigurationScenario:
     entry = _data()["scenarios"][name]
     where = f"built-in scenario {name}"
+    initial, target = _shapes(entry)
     return ReconfigurationScenario(
         name,
-        _mm_list(entry["initial"], f"{where}: initial"),
-        _mm_list(entry["target"], f"{where}: target"),
+        _mm_list(initial, f"{where}: initial"),
+        _mm_list(target, f"{where}: target"),
         _seed(entry["first_seed"], where),
         _grid(entry["grid"], where),
         entry["source"],
