@@ -65,15 +65,34 @@ class FlatRules:
 
     def moves(self, parity: int, neighbourhood: bytes) -> tuple[Move, ...]:
         """The motions ``neighbourhood`` allows a Catom of that parity, as flat deltas, in link order."""
-        table = self.known[parity]
-        found = table.get(neighbourhood)
+        found = self.known[parity].get(neighbourhood)
         if found is None:
-            deltas = self._deltas[parity]
-            found = tuple(deltas[k] for k in self.rules.feasible_links(parity, neighbourhood))
-            if len(table) >= _MOVES_LIMIT:
-                table.clear()
-            table[neighbourhood] = found
+            self._learn(parity, [neighbourhood])
+            found = self.known[parity][neighbourhood]
         return found
+
+    def learn(self, table: RegionTable, rows: bytes) -> None:
+        """Make :attr:`known` answer every neighbourhood of ``rows`` (:meth:`RegionTable.neighbourhoods`), the new
+        ones evaluated together: a search that meets one new neighbourhood usually meets several."""
+        width, known = self.width, self.known
+        new: tuple[dict[bytes, None], dict[bytes, None]] = ({}, {})
+        for row, parity in enumerate(table.parity):
+            at = row * width
+            nb = rows[at : at + width]
+            if nb not in known[parity]:
+                new[parity][nb] = None
+        for parity in (0, 1):
+            if new[parity]:
+                self._learn(parity, list(new[parity]))
+
+    def _learn(self, parity: int, neighbourhoods: list[bytes]) -> None:
+        table = self.known[parity]
+        if len(table) + len(neighbourhoods) > _MOVES_LIMIT:
+            table.clear()
+        states = np.frombuffer(b"".join(neighbourhoods), dtype=np.uint8).reshape(len(neighbourhoods), self.width)
+        deltas = self._deltas[parity]
+        for nb, links in zip(neighbourhoods, self.rules.feasible_links_many(parity, states), strict=True):
+            table[nb] = tuple(deltas[k] for k in links)
 
     def neighbourhood(self, states: StateArray, index: int) -> bytes:
         return states.flat[self.reads[self.parity(index)] + index].tobytes()

@@ -67,7 +67,7 @@ def _search(
         rows = table.neighbourhoods(states)
     finally:
         flat[index] = before
-    position, parity, width, moves, known = table.position, table.parity, tables.width, tables.moves, tables.known
+    position, parity, width, known = table.position, table.parity, tables.width, tables.known
     avoid = {states.index(c) for c in no_pivot} if no_pivot else None
     denied = {(states.index(a), states.index(b)) for a, b in blocked} if blocked else None
     target = None if goal is None else states.index(goal)
@@ -83,7 +83,10 @@ def _search(
                 row = position[i]
                 at = row * width
                 nb = rows[at : at + width]
-                options = known[parity[row]].get(nb) or moves(parity[row], nb)
+                options = known[parity[row]].get(nb)
+                if options is None:
+                    tables.learn(table, rows)
+                    options = known[parity[row]][nb]
             for dt, dp in options:
                 t = i + dt
                 if t in parent or t not in position:

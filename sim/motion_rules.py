@@ -207,7 +207,7 @@ class MotionRules:
             self.pivot_offsets.append(tuple(pivots))
             self.target_offsets.append(tuple(targets))
         self._cache: list[dict[bytes, tuple[int, ...]]] = [{}, {}]
-        self._tables = [_LinkTables.of(self._checks[p], len(self._offsets[p])) for p in (0, 1)]
+        self._tables = [_LinkTables.of(self._checks[p], self._mover_pairs[p], len(self._offsets[p])) for p in (0, 1)]
 
     def clear_cache(self) -> None:
         """Forget every evaluated neighbourhood (for cold-start measurements)."""
@@ -237,36 +237,42 @@ class MotionRules:
         return any(s[a] == OCCUPIED and s[b] == OCCUPIED for a, b in self._mover_pairs[parity])
 
     def _evaluate(self, parity: int, s: bytes) -> tuple[int, ...]:
-        if self._mover_blocked(parity, s):
-            return ()
-        return self._tables[parity].feasible(s)
+        return self._tables[parity].feasible(np.frombuffer(s, dtype=np.uint8)[None, :])[0]
+
+    def feasible_links_many(self, parity: int, states: np.ndarray) -> list[tuple[int, ...]]:
+        """:meth:`feasible_links` of every row of ``states`` (neighbourhoods of one parity, one byte per offset)
+        in one go, uncached: for the many neighbourhoods a search meets at once."""
+        return self._tables[parity].feasible(states)
 
 
 @dataclass(frozen=True)
 class _LinkTables:
-    """Every link's tests of one parity as arrays, to test all links of a neighbourhood in a few numpy operations.
+    """Every link's tests of one parity as arrays, to test all links of many neighbourhoods in a few numpy operations.
 
     A link holds when its pivot cell is occupied, its target empty, none of its must-be-empty cells
-    occupied and none of its opposite pairs around T both occupied. The last two count, per link,
-    the occupied cells and pairs it forbids: one product of the neighbourhood's occupied cells and
-    pairs by a (cells + pairs) x links incidence matrix.
+    occupied and none of its opposite pairs around T both occupied (nor, for the variants that test
+    it, an opposite pair around M). The last tests count, per link, the occupied cells and pairs it
+    forbids: one product of the neighbourhoods' occupied cells and pairs by a (cells + pairs) x
+    links incidence matrix.
     """
 
     links: np.ndarray  # link index per column
     pivot: np.ndarray  # neighbourhood position of each link's pivot
     target: np.ndarray
-    pair_a: np.ndarray  # the distinct opposite pairs, first and second positions
+    pair_a: np.ndarray  # the distinct opposite pairs (around T, then around M), first and second positions
     pair_b: np.ndarray
     forbidden: np.ndarray  # (positions + pairs) x links, 1.0 where the link needs that cell empty or that pair not full
 
     @classmethod
-    def of(cls, checks: tuple[_LinkCheck, ...], width: int) -> _LinkTables:
-        distinct = sorted({pair for c in checks for pair in c.pairs})
+    def of(cls, checks: tuple[_LinkCheck, ...], mover_pairs: tuple[tuple[int, int], ...], width: int) -> _LinkTables:
+        distinct = sorted({pair for c in checks for pair in c.pairs} | set(mover_pairs))
         row = {pair: width + k for k, pair in enumerate(distinct)}
         forbidden = np.zeros((width + len(distinct), len(checks)), dtype=np.float32)
         for col, c in enumerate(checks):
             forbidden[list(c.must_be_empty), col] = 1.0
             forbidden[[row[pair] for pair in c.pairs], col] = 1.0
+        for pair in mover_pairs:
+            forbidden[row[pair], :] = 1.0  # M between a full opposite pair: no link at all
         return cls(
             np.array([c.link for c in checks], dtype=np.intp),
             np.array([c.pivot for c in checks], dtype=np.intp),
@@ -276,13 +282,16 @@ class _LinkTables:
             forbidden,
         )
 
-    def feasible(self, s: bytes) -> tuple[int, ...]:
-        """The links the neighbourhood ``s`` allows, in increasing order."""
-        states = np.frombuffer(s, dtype=np.uint8)
+    def feasible(self, states: np.ndarray) -> list[tuple[int, ...]]:
+        """The links each neighbourhood (a row of ``states``, one byte per offset) allows, in increasing order."""
         occupied = (states == OCCUPIED).astype(np.float32)
-        present = np.concatenate((occupied, occupied[self.pair_a] * occupied[self.pair_b]))
-        ok = (present @ self.forbidden == 0) & (occupied[self.pivot] > 0) & (states[self.target] == EMPTY)
-        return tuple(self.links[ok].tolist())
+        present = np.concatenate((occupied, occupied[:, self.pair_a] * occupied[:, self.pair_b]), axis=1)
+        ok = (present @ self.forbidden == 0) & (occupied[:, self.pivot] > 0) & (states[:, self.target] == EMPTY)
+        found: list[list[int]] = [[] for _ in range(len(states))]
+        rows, cols = np.nonzero(ok)
+        for r, link in zip(rows.tolist(), self.links[cols].tolist(), strict=True):
+            found[r].append(link)
+        return [tuple(links) for links in found]
 
 
 def _rel(cell: Cell, origin: Cell) -> Cell:
