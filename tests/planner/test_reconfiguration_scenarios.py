@@ -20,9 +20,10 @@ def test_names_run_from_the_smallest_scenario_to_the_largest():
     assert names[:2] == ["move-one-step", "tower-to-row"]
     assert set(names) == {
         "move-one-step", "tower-to-row", "ltoc1", "ltoc2", "ltoc3", "ltoc4", "ltoc", "line", "humanoid", "humanoid3d",
+        "ltoc1-on-block",
     }  # fmt: skip
     sizes = [get_reconfiguration(n).n_catoms for n in names]
-    assert sizes == sorted(sizes) and sizes[-1] == 1800
+    assert sizes == sorted(sizes) and sizes[-2:] == [1800, 10_220]
 
 
 def test_built_ins_are_the_shared_inputs_of_the_original_code(shared_json):
@@ -47,6 +48,15 @@ def test_small_built_ins():
     assert one.n_catoms == 30 and one.n_sources == 1 and set(one.initial) - set(one.target) == {(0, 0, 1)}
     tower = get_reconfiguration("tower-to-row")
     assert set(tower.initial) == {(0, 0, 0), (0, 0, 1), (0, 0, 2)} and set(tower.target) == {(0, 0, 0), (1, 0, 0), (2, 0, 0)}
+
+
+def test_the_scale_test_turns_ltoc1s_l_into_its_c_beside_a_block_that_stays():
+    scale, ltoc1 = get_reconfiguration("ltoc1-on-block"), get_reconfiguration("ltoc1")
+    staying = set(scale.initial) - set(ltoc1.initial)
+    assert staying == set(scale.target) - set(ltoc1.target) and len(staying) == 1_002  # a 10x10x10 block and a stalk
+    assert set(scale.initial) - staying == set(ltoc1.initial) and set(scale.target) - staying == set(ltoc1.target)
+    assert scale.n_catoms == 10_220 and scale.n_sources == ltoc1.n_sources == 6
+    assert not any(scale.initial.values()) and not any(scale.target.values())
 
 
 def test_unknown_name_lists_the_built_ins():
