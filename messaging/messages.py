@@ -20,7 +20,7 @@ from . import wire
 from .step import STEP, Step
 from .wire import Cell, Record
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 WORLD_ID = 0  # the world authority; module ids are >= 1
 MAX_KIND = 127  # kind ids stay a one-byte msgpack fixint
 MAX_RECORDS = 16384  # longest GatherReply: a gathered region of a large ensemble
@@ -363,3 +363,28 @@ class CoordinateBack(Message):
     KIND = 24
     TRAFFIC = Traffic.MODULE
     step: StepField
+
+
+MAX_POSITIONS = 4096  # longest Positions: every unit Catom of a large reconfiguration
+PositionsField = Annotated[tuple[tuple[int, Cell], ...], wire.ListOf(wire.Struct(wire.NODE_ID, wire.CELL), MAX_POSITIONS)]
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class MotionReport(Message):
+    """Reconfiguration: the sender, a unit Catom, has just rotated from ``origin`` to ``cell`` (to its leader)."""
+
+    KIND = 27
+    TRAFFIC = Traffic.MODULE
+    origin: CellField
+    cell: CellField
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class Positions(Message):
+    """Reconfiguration: where unit Catoms stand, ``(catom, cell)``, as the sender knows it (what the receiver has not)."""
+
+    KIND = 28
+    TRAFFIC = Traffic.MODULE
+    entries: PositionsField

@@ -7,10 +7,14 @@ and its next order, a light request and its grant); the world's answers to the r
 come at the start of the next. A round goes:
 
 1. deliver every message sent in the previous round (the world's answers included);
-2. every Catom that got messages, or has something under way, handles them and acts
-   (``ReconfigurationCatom.on_round``) -- the motion requests it sends are for this round;
-3. deliver what the Catoms sent each other meanwhile, and let those that got something act on
-   it, until nothing is left (or ``MESSAGE_HOPS`` times);
+2. every Catom that got messages handles them without acting yet, and what they tell each other
+   about the motions of the last round (reports to the leaders, passed on to the Catoms on their
+   way) is delivered and handled, until nothing is left (or ``MESSAGE_HOPS`` times): a Catom acts
+   on what it can know of the last round's motions;
+3. every Catom that got messages, or has something under way, handles them and acts
+   (``ReconfigurationCatom.on_round``) -- the motion requests it sends are for this round; what
+   the Catoms send each other meanwhile is delivered, and those that got something act on it,
+   until nothing is left (or ``MESSAGE_HOPS`` times);
 4. the world carries out the round's motions together (``RoundAuthority.end_round``).
 
 The plan is G3's two-stage max-flow (``planner.maxflow.plan_two_stage``), its global flow the one
@@ -30,6 +34,7 @@ and the repeated sends are counted (in the totals and in ``retries``), the same 
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -160,6 +165,8 @@ class ReconfigureResult:
     faults: list[str]
     policy_legs: int = 0
     fallbacks: int = 0
+    fallback_reasons: dict[str, int] = field(default_factory=dict)  # why the policy handed legs to A*
+    fallback_mms: dict[str, int] = field(default_factory=dict)  # ... and in which MM ("x,y,z")
     decisions: int = 0  # views the policy chose on
     forced: int = 0  # motions of policy legs with a single way on (no view asked, no policy needed)
     plans: dict[str, int] = field(default_factory=dict)  # placement searches: solved, cache hits
@@ -199,6 +206,8 @@ class ReconfigureResult:
             "faults": self.faults,
             "policy_legs": self.policy_legs,
             "policy_fallbacks": self.fallbacks,
+            "policy_fallback_reasons": self.fallback_reasons,
+            "policy_fallback_mms": self.fallback_mms,
             "policy_decisions": self.decisions,
             "policy_forced_motions": self.forced,
             "placement_searches": self.plans,
@@ -207,14 +216,6 @@ class ReconfigureResult:
             "world_loss": self.world_loss,
             "wall_s": round(self.wall_s, 3),
         }
-
-
-@dataclass
-class WorldSensing:
-    """The occupancy A* planners read (the world itself, in memory); ``version`` counts rounds with motions."""
-
-    world: World
-    version: int = 0
 
 
 #: Draws with repeats allowed per fault asked for, before the rest is drawn without replacement.
@@ -368,11 +369,10 @@ class Reconfiguration:
         scenario, plan, config, scaffold = self.scenario, self.plan, self.config, self.scaffold
         assert scenario is not None and plan is not None and scaffold is not None
         authority = self.authority = RoundAuthority(delivery.transport_for(WORLD_ID), world, CellGuard(), verify=config.verify)
-        sensing = WorldSensing(world)
         cache = PlanCache(setup.rule, setup.tuning.search)
         clock = VirtualClock()
         catoms = self.catoms = [
-            ReconfigurationCatom(delivery.transport_for(node), node, self.policy, clock, setup, sensing, cache)
+            ReconfigurationCatom(delivery.transport_for(node), node, self.policy, clock, setup, cache)
             for node in sorted(authority.live)
         ]
         delivery.wait_ready()
@@ -390,16 +390,14 @@ class Reconfiguration:
             delivery.deliver_modules()
             for catom in catoms:
                 if catom.inbox or catom.busy:
+                    catom.on_round(act=False)
+            self._waves(delivery, act=False)
+            for catom in catoms:
+                if catom.inbox or catom.busy:
                     catom.on_round()
-            for _ in range(MESSAGE_HOPS):
-                if not delivery.deliver_modules():
-                    break
-                for catom in catoms:
-                    if catom.inbox:
-                        catom.on_round()
+            self._waves(delivery, act=True)
             delivery.deliver_world()
             if authority.end_round():
-                sensing.version += 1
                 quiet = 0
             else:
                 quiet += 1
@@ -438,6 +436,8 @@ class Reconfiguration:
             faults=[describe(f) for f in self.faults],
             policy_legs=sum(c.policy_legs for c in catoms),
             fallbacks=sum(c.fallbacks for c in catoms),
+            fallback_reasons=dict(sorted(sum((c.fallback_reasons for c in catoms), Counter()).items())),
+            fallback_mms=_by_mm(sum((c.fallback_mms for c in catoms), Counter())),
             decisions=sum(c.decisions for c in catoms),
             forced=sum(c.forced for c in catoms),
             plans={"searched": cache.misses, "cached": cache.hits},
@@ -446,6 +446,15 @@ class Reconfiguration:
             loss=config.loss.module,
             world_loss=config.loss.world,
         )
+
+    def _waves(self, delivery: RoundDelivery, act: bool) -> None:
+        """Let the Catoms that got messages handle them (and act, with ``act``), wave after wave, ``MESSAGE_HOPS`` at most."""
+        for _ in range(MESSAGE_HOPS):
+            if not delivery.deliver_modules():
+                break
+            for catom in self.catoms:
+                if catom.inbox:
+                    catom.on_round(act)
 
     def _stall(self, at: int, livelock: bool = False) -> Stall:
         keeper = next((c.keeper for c in self.catoms if c.keeper is not None), None)
@@ -459,6 +468,11 @@ class Reconfiguration:
         blocked_by_light = [w for w in waiting if "waits for the light" in w]
         under_way = [w for w in waiting if "waits for the light" not in w]
         return Stall(at, deadlock, tuple(under_way + stuck + blocked_by_light), livelock)  # the cause first, then who waits
+
+
+def _by_mm(counts: Counter[MMCoord]) -> dict[str, int]:
+    """Counts by MM, keyed ``"x,y,z"`` in MM order (JSON keys are strings)."""
+    return {",".join(map(str, mm)): n for mm, n in sorted(counts.items())}
 
 
 def run_reconfiguration(config: ReconfigureConfig) -> ReconfigureResult:

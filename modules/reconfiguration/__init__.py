@@ -22,11 +22,13 @@ per Catom (:mod:`.catom`, its event handlers):
   together under the Catom-level guard (no two movers in one cell or in each other's way, no
   moving pivot, the structure stays connected).
 
-Sensing: a Catom planning with A* (a leader, or a unit Catom on an ``astar`` leg) reads the current
-occupancy of the cells around its hop from the :class:`Sensing` it is given, as the A* baselines
-do; a follower (a Catom that set out behind another of its unit) also reads which of its
-unit-mates stand where, to keep its distance from those on their way, as a Catom giving way reads
-who stands next to it; faults it learns only from the world's denials. Messages are handled in
+Knowledge (:mod:`.knowledge`): no firmware object reads the world. A Catom knows the plan's
+initial shape, what its body tells it (its motions, who touches each of its connectors) and what
+counted messages tell it: a unit Catom reports each motion to its leader (``MotionReport``), the
+leader passes on to its Catoms on their way what they have not heard (``Positions``), and leaders
+and the light keeper exchange where each unit's Catoms stand as MMs are given back and granted.
+Leaders search placements, and Catoms plan their legs, on that knowledge; what it gets wrong the
+world's denials say, and faults it learns only from the world's denials. Messages are handled in
 batches (what reached a Catom at the start of a round, then each wave of answers within it),
 sorted by sender, so a run gives the same result whatever order a transport delivers a batch in.
 The design and the measurements behind each rule: docs/reconfiguration.md.
@@ -34,17 +36,20 @@ The design and the measurements behind each rule: docs/reconfiguration.md.
 
 from .catom import ReconfigurationCatom
 from .keeper import LightKeeper
+from .knowledge import STAYING, Knowledge
 from .leader import Action, Hop, LightCall, Order, UnitLeader
 from .leg import Leg, LegWalker
-from .plan_setup import BOX, METHODS, ReconfigurationSetup, Sensing, Unit, box_cells, direction_name
+from .plan_setup import BOX, METHODS, ReconfigurationSetup, Unit, box_cells, direction_name
 from .step import Placement, Segment, Step, borrowed, placements
 from .tuning import ReconfigurationTuning
 
 __all__ = [
     "BOX",
+    "STAYING",
     "METHODS",
     "Action",
     "Hop",
+    "Knowledge",
     "Leg",
     "LegWalker",
     "LightCall",
@@ -55,7 +60,6 @@ __all__ = [
     "ReconfigurationSetup",
     "ReconfigurationTuning",
     "Segment",
-    "Sensing",
     "Step",
     "Unit",
     "UnitLeader",

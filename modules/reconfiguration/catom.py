@@ -3,12 +3,18 @@
 Every Catom runs one :class:`ReconfigurationCatom`; its set-up says which roles it plays: the light
 keeper (:mod:`.keeper`), the leader of its unit (:mod:`.leader`), a member of its unit walking the
 legs it is told (:mod:`.leg`). The handlers here only pass messages between the roles, and between
-a Catom and the world: what each role does is in its own file.
+a Catom and the world: what each role does is in its own file. What a Catom knows of where the
+others are it learns from its body and from counted messages (:mod:`.knowledge`); the handlers
+here keep that knowledge and pass it on: a unit Catom reports each of its motions to its leader
+(``MotionReport``), a leader tells its Catoms on their way what they have not heard yet and the
+light keeper where its Catoms stand when it gives an MM back, and the keeper tells a leader, with
+each grant, what it has not heard yet (``Positions``).
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import replace
 
 from ...messaging import (
@@ -24,20 +30,25 @@ from ...messaging import (
     Message,
     MotionDeny,
     MotionDone,
+    MotionReport,
+    NeighbourChanged,
+    Positions,
     RunCommand,
     RunControl,
     Transport,
 )
 from ...planner.placement_search import PlanCache
-from ...sim.lattice import Cell, world_position
+from ...sim.lattice import N_DIRECTIONS, Cell, neighbour, world_position
 from ...sim.local_view import LocalView
 from ...sim.motion_rules import motion_rules
+from ...sim.scaffold import MMCoord
 from ..firmware import REPLY_TIMEOUT_S, Catom, Clock
 from ..navigator import Navigator, Policy
 from .keeper import LightKeeper
+from .knowledge import Knowledge, Position
 from .leader import Action, Order, UnitLeader
 from .leg import Leg, LegWalker
-from .plan_setup import ReconfigurationSetup, Sensing
+from .plan_setup import ReconfigurationSetup
 from .step import Step
 
 
@@ -57,26 +68,34 @@ class ReconfigurationCatom(Catom):
         policy: Policy | None,
         clock: Clock,
         setup: ReconfigurationSetup,
-        sensing: Sensing,
         cache: PlanCache,
         reply_timeout: float = REPLY_TIMEOUT_S,
     ) -> None:
         # Catoms move all around it: a neighbour's answer is good for the round it was given in only.
         super().__init__(transport, node_id, policy, clock, reply_timeout, remember_reports=False)  # type: ignore[arg-type]
         self.setup = setup
-        self.sensing = sensing
         self.rules = motion_rules(setup.rule)
         self.inbox: list[Message] = []
         self.unit = setup.unit_of.get(node_id)
-        self.walker = None if self.unit is None else LegWalker(setup, node_id, self.unit, sensing, self.rules, cache.memo)
         self.keeper = LightKeeper(setup, node_id) if node_id == setup.keeper else None
+        # Only a Catom that moves, leads or keeps the lights needs to know where the others are.
+        self.knowledge = Knowledge(setup) if self.unit is not None or self.keeper is not None else None
+        knows = self.knowledge
+        walks = self.unit is not None and knows is not None
+        self.walker = LegWalker(setup, node_id, self.unit, knows, self.rules, cache.memo) if walks else None  # type: ignore[arg-type]
         leads = self.unit is not None and setup.units[self.unit].leader == node_id
-        self.leader = UnitLeader(setup, self.unit, sensing, cache) if leads and self.unit is not None else None
+        self.leader = UnitLeader(setup, self.unit, knows, cache) if leads and self.unit is not None and knows else None
+        self._told: dict[int, int] = {}  # receiver -> how much of its knowledge this Catom has passed on to it
+        self._on_legs: set[int] = set()  # a leader's Catoms sent somewhere that have not got there yet
+        self._sent_to: dict[int, Cell] = {}  # ... and where to (the report of its arrival says it is there)
+        self._acting = True  # False while it only hears what the last round's motions changed
         self.leg: Leg | None = None
         self.moving = False  # a motion request is out
         self.motions = 0
         self.policy_legs = 0  # legs the policy started
         self.fallbacks = 0  # ... and A* had to finish
+        self.fallback_reasons: Counter[str] = Counter()  # ... by why: no way on what it knew ("no-way"), or "budget"
+        self.fallback_mms: Counter[MMCoord] = Counter()  # ... by the MM it stood in
         self.decisions = 0  # views the policy chose on
         self.forced = 0  # motions of policy legs with one way on, made without asking the neighbours or the policy
         self.arrivals = 0  # legs ended at their cell (a run whose Catoms move without any arriving is going in circles)
@@ -87,6 +106,8 @@ class ReconfigurationCatom(Catom):
                 LightRequest: self.on_light_request,
                 LightGrant: self.on_light_grant,
                 LightRelease: self.on_light_release,
+                MotionReport: self.on_motion_report,
+                Positions: self.on_positions,
             }
         )
 
@@ -95,25 +116,99 @@ class ReconfigurationCatom(Catom):
         """It has something to do in the coming rounds even without a message."""
         if self.shut_down:
             return False
-        return self.leg is not None or bool(self.leader and self.leader.waiting_for_plan)
+        return self.leg is not None or bool(self.leader and (self.leader.waiting_for_plan or self._unpassed))
 
     def on_message(self, msg: Message) -> None:
         if not self.shut_down:
             self.inbox.append(msg)
 
-    def on_round(self) -> None:
-        """Handle the round's messages (by sender, each sender's in order), then act."""
+    def on_round(self, act: bool = True) -> None:
+        """Handle the round's messages (by sender, each sender's in order), then act (unless ``act`` is False).
+
+        The harness first lets every Catom hear what the last round's motions changed (its body,
+        its unit-mates' reports passed on by its leader) without acting, then lets them act on it.
+        """
         self.query_budget.refill()  # queries are answered per sender and round
         inbox, self.inbox = self.inbox, []
         inbox.sort(key=lambda m: m.sender)
+        self._acting = act
         for msg in inbox:
             super().on_message(msg)
         if self.shut_down:
             return
-        if self.leader is not None and self.leader.waiting_for_plan:
+        if act and self.leader is not None and self.leader.waiting_for_plan:
             self._act(self.leader.advance())
-        if self.leg is not None and not self.moving and not self._querying:
+        if act and self.leg is not None and not self.moving and not self._querying:
             self._go()
+        if not act:
+            self._pass_on()
+
+    # --- what it knows -----------------------------------------------------------------------
+    def on_neighbour_changed(self, msg: NeighbourChanged) -> None:
+        super().on_neighbour_changed(msg)
+        knows = self.knowledge
+        if knows is None or msg.sender != WORLD_ID or self.cell != msg.cell:
+            return
+        if self.unit is not None:
+            knows.moved(self.node_id, msg.cell)
+        for d in range(N_DIRECTIONS):
+            cell = neighbour(msg.cell, d)
+            other = self.neighbours.get(d)
+            if other is None:
+                knows.felt_empty(cell)
+            elif other in self.setup.unit_of:
+                knows.moved(other, cell)
+            else:
+                knows.felt_staying(cell)
+
+    def on_motion_report(self, msg: MotionReport) -> None:
+        """A unit-mate tells its leader it moved."""
+        if self.leader is None or self.setup.unit_of.get(msg.sender) != self.unit or not self.setup.grid.contains(msg.cell):
+            self.drop(DropReason.CONTRADICTS)
+            return
+        assert self.knowledge is not None
+        self.knowledge.moved(msg.sender, msg.cell)
+
+    def on_positions(self, msg: Positions) -> None:
+        """Where unit Catoms stand: from its leader (a unit Catom), or from a leader giving an MM back (the keeper)."""
+        knows, unit_of, setup = self.knowledge, self.setup.unit_of, self.setup
+        from_leader = self.unit is not None and msg.sender == setup.units[self.unit].leader
+        from_keeper = self.leader is not None and msg.sender == setup.keeper
+        to_keeper = self.keeper is not None and any(u.leader == msg.sender for u in setup.units)
+        valid = all(m in unit_of and setup.grid.contains(c) for m, c in msg.entries)
+        if knows is None or not valid or not (from_leader or from_keeper or to_keeper):
+            self.drop(DropReason.CONTRADICTS)
+            return
+        knows.learn((m, c) for m, c in msg.entries if m != self.node_id)
+
+    def _tell(self, receiver: int, about: list[int] | None = None, skip: frozenset[int] = frozenset()) -> None:
+        """Send ``receiver`` the positions it has not heard from this Catom yet (of ``about``, if given)."""
+        knows = self.knowledge
+        assert knows is not None
+        entries: list[Position] = [
+            (m, c) for m, c in knows.since(self._told.get(receiver, 0), about) if m != receiver and m not in skip
+        ]
+        self._told[receiver] = knows.heard
+        if entries:
+            self._send(Positions(tuple(entries), **self.endpoint.envelope(receiver)))
+
+    @property
+    def _unpassed(self) -> bool:
+        """A leader has learnt something it has not passed on to one of its Catoms on the way."""
+        assert self.knowledge is not None
+        heard = self.knowledge.heard
+        return any(self._told.get(c, 0) < heard for c in self._on_legs)
+
+    def _pass_on(self) -> None:
+        """A leader tells each of its Catoms on the way what it has learnt since it last told it.
+
+        It does so while the Catoms hear what the last round changed (before they act on it); what
+        it learns while they act goes with the next round's news.
+        """
+        if self.leader is None:
+            return
+        for catom in sorted(self._on_legs):
+            self._tell(catom)
 
     # --- roles talking ---------------------------------------------------------------------
     def on_run_control(self, msg: RunControl) -> None:
@@ -128,9 +223,14 @@ class ReconfigurationCatom(Catom):
                 if action.catom == self.node_id:
                     self._start_leg(action.step, action.cell)
                 else:
+                    self._on_legs.add(action.catom)
+                    self._sent_to[action.catom] = action.cell
+                    self._tell(action.catom)
                     self._send(Coordinate(action.step, action.cell, **self.endpoint.envelope(action.catom)))
                 continue
             assert self.unit is not None
+            if action.release and self.keeper is None:
+                self._tell(self.setup.keeper, about=list(self.setup.units[self.unit].members))
             kind = LightRelease if action.release else LightRequest
             msg = kind(Level.MM, self.unit, self.setup.tiling.seed(action.mm), **self.endpoint.envelope(self.setup.keeper))
             if self.keeper is not None:
@@ -145,6 +245,9 @@ class ReconfigurationCatom(Catom):
             if grant.receiver == self.node_id:
                 self.on_light_grant(grant)
             else:
+                unit = self.setup.unit_of.get(grant.receiver)
+                mates = frozenset(self.setup.units[unit].members) if unit is not None else frozenset()
+                self._tell(grant.receiver, skip=mates)
                 self._send(grant)
 
     def on_light_request(self, msg: LightRequest) -> None:
@@ -173,6 +276,12 @@ class ReconfigurationCatom(Catom):
 
     def on_coordinate_back(self, msg: CoordinateBack) -> None:
         if self.leader is not None and self.setup.unit_of.get(msg.sender) == self.unit:
+            if not msg.step.clear:
+                self._on_legs.discard(msg.sender)
+                goal = self._sent_to.pop(msg.sender, None)
+                if goal is not None:  # it is where it was sent
+                    assert self.knowledge is not None
+                    self.knowledge.moved(msg.sender, goal)
             self._report(msg.sender, msg.step)
 
     def _report(self, catom: int, step: Step) -> None:
@@ -292,8 +401,8 @@ class ReconfigurationCatom(Catom):
         super()._decide(view)
 
     def _stop(self) -> None:
-        """The policy's leg is over: at the goal, or A* takes over from here."""
-        leg = self.leg
+        """The policy's leg is over: at the goal, or A* takes over from here (counted by why and where)."""
+        leg, navigator = self.leg, self.navigator
         self.navigator = None
         self.moving = False
         if leg is None:
@@ -303,6 +412,10 @@ class ReconfigurationCatom(Catom):
         else:
             leg.policy = False
             self.fallbacks += 1
+            reason = "budget" if navigator is not None and navigator.outcome == "step-limit" else "no-way"
+            self.fallback_reasons[reason] += 1
+            assert self.cell is not None
+            self.fallback_mms[self.setup.tiling.coord_of(self.cell)] += 1
 
     def _request(self, target: Cell, pivot: Cell) -> None:
         self.moving = True
@@ -315,13 +428,20 @@ class ReconfigurationCatom(Catom):
         self.moving = False
         self.motions += 1
         self.cell = msg.cell
+        origin = leg.trail[-1]
         leg.moved(msg.cell)
+        self._moved(origin, msg.cell, arrived=msg.cell == leg.goal)
         if not leg.cleared and msg.cell != leg.goal:
             assert leg.clear_of is not None
             if math.dist(world_position(msg.cell, 1.0), world_position(leg.clear_of, 1.0)) >= self.setup.tuning.clear_distance:
                 leg.cleared = True
                 self._tell_leader(replace(leg.step, clear=True))
         if leg.policy and self.navigator is not None:
+            if not self._acting:  # it decides once it has heard what else moved (``_go``)
+                if self.fresh_verdict(msg):
+                    self._view = None
+                    self.navigator.moved(msg.cell)
+                return
             self.moving = True  # the navigator's next decision is under way: ``_go`` must not make another
             super().on_motion_done(msg)  # the navigator moves on, or stops (``_stop``) at its goal or budget
             return
@@ -329,6 +449,14 @@ class ReconfigurationCatom(Catom):
             leg.path = leg.path[1:]
         if msg.cell == leg.goal:
             self._arrive()
+
+    def _moved(self, origin: Cell, cell: Cell, arrived: bool) -> None:
+        """It rotated from ``origin`` to ``cell``: it knows it, and its leader hears it (an arrival says it already)."""
+        assert self.knowledge is not None and self.unit is not None
+        self.knowledge.moved(self.node_id, cell)
+        leader = self.setup.units[self.unit].leader
+        if leader != self.node_id and not arrived:
+            self._send(MotionReport(origin, cell, **self.endpoint.envelope(leader)))
 
     def on_motion_deny(self, msg: MotionDeny) -> None:
         leg = self.leg

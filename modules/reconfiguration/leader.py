@@ -1,7 +1,7 @@
 """The unit leader: walks its unit along its MM path, hop by hop, telling each Catom its next cell.
 
 The first Catom of each unit leads it (docs/reconfiguration.md §3.2). For each hop whose lights are
-green it searches a stream plan on the occupancy of the moment (:mod:`catomnav.planner.placement_search`:
+green it searches a stream plan on the occupancy it knows (:mod:`.knowledge`) (:mod:`catomnav.planner.placement_search`:
 bridges, a dismantle order, a build order), tells each Catom its next cell (an :class:`Order`, sent
 as ``Coordinate``) and hears when it got there (``CoordinateBack``).
 """
@@ -18,8 +18,9 @@ from ...planner.stream_task import StreamPlan, StreamTask
 from ...sim.lattice import Cell
 from ...sim.motion_rules import EMPTY, motion_rules
 from ...sim.scaffold import MMCoord
-from ...sim.world import StateArray, World
-from .plan_setup import ReconfigurationSetup, Sensing
+from ...sim.world import StateArray
+from .knowledge import Knowledge
+from .plan_setup import ReconfigurationSetup
 from .step import Placement, Segment, Step, borrowed, placements
 
 
@@ -67,7 +68,7 @@ class Hop:
     flying: set[int] = field(default_factory=set)  # slots of the Catoms of this segment on their way
     unclear: set[int] = field(default_factory=set)  # ... of those, the ones not yet two motions from the entry (or pore cell)
     holding: list[tuple[int, int]] = field(default_factory=list)  # (Catom, slot) told to hold short of the exit
-    failed: int = -1  # sensing version at which the last search failed
+    failed: int = -1  # knowledge version at which the last search failed
     backoff: int = 1  # versions to wait before searching again (doubles on each failure)
 
     @property
@@ -131,12 +132,12 @@ class UnitLeader:
     out): the first hop's at the start, the next hop's once a hop has its plan.
     """
 
-    def __init__(self, setup: ReconfigurationSetup, index: int, sensing: Sensing, cache: PlanCache) -> None:
+    def __init__(self, setup: ReconfigurationSetup, index: int, knowledge: Knowledge, cache: PlanCache) -> None:
         self.setup = setup
         self.index = index
         self.unit = setup.units[index]
         self.path = self.unit.move.path
-        self.sensing = sensing
+        self.knowledge = knowledge
         self.cache = cache
         n = setup.n_hops(index)
         self.hops = [
@@ -193,15 +194,14 @@ class UnitLeader:
         return lights and (hop.a == 0 or bool(hop.queue))
 
     def _plan(self, i: int) -> StreamPlan | None:
-        """Search segment ``i``'s plan on the occupancy of the moment, the unit's moving Catoms taken out."""
-        hop, sensing = self.hops[i], self.sensing
-        if hop.failed >= 0 and sensing.version < hop.failed + hop.backoff:
+        """Search segment ``i``'s plan on the occupancy the leader knows, the unit's moving Catoms taken out."""
+        hop, knows = self.hops[i], self.knowledge
+        if hop.failed >= 0 and knows.version < hop.failed + hop.backoff:
             return None
-        world = sensing.world
-        states = world.states.copy()
-        for cell in self._on_their_way(world):
+        states = knows.states.copy()
+        for cell in self._on_their_way():
             states.set(cell, EMPTY)
-        no_pivot = self.setup.transient(world, self.index, self.granted)
+        no_pivot = self.setup.transient(knows.cell_of, self.index, self.granted)
         upstream = None
         before = self.hops[i - 1] if i else None
         if before is not None and before.plan is not None and not before.finished:
@@ -214,12 +214,12 @@ class UnitLeader:
         check: Check | None = upstream
         if i + 1 < len(self.hops) and hop.task.exit is not None:
             after = self.hops[i + 1]
-            ahead = self.setup.transient(world, self.index, self.granted | set(self.path[after.a : after.b + 1]))
+            ahead = self.setup.transient(knows.cell_of, self.index, self.granted | set(self.path[after.a : after.b + 1]))
             check = Lookahead(hop.task, after.task, upstream, self.setup.rule, no_pivot=ahead, limits=self.cache.limits)
         found = self.cache.plan(states, hop.task, check, no_pivot, self._built_beside(i, states))
         if found is None:
             hop.backoff = 1 if hop.failed < 0 else min(2 * hop.backoff, self.setup.tuning.max_backoff)
-            hop.failed = sensing.version
+            hop.failed = knows.version
         return found
 
     def _built_beside(self, i: int, states: StateArray) -> frozenset[Cell]:
@@ -234,9 +234,10 @@ class UnitLeader:
             if c in window and states.get(c) == EMPTY
         )
 
-    def _on_their_way(self, world: World) -> list[Cell]:
+    def _on_their_way(self) -> list[Cell]:
         """The cells of the unit's Catoms that are not standing where the plan put them."""
-        return [world.cell_of(m) for m in self.unit.members if m not in self.settled]
+        cells = (self.knowledge.cell_of(m) for m in self.unit.members if m not in self.settled)
+        return [c for c in cells if c is not None]
 
     def _rooms(self, i: int) -> tuple[MMCoord, ...]:
         """The rooms segment ``i`` borrows."""
@@ -257,7 +258,7 @@ class UnitLeader:
         """
         hop = self.hops[i]
         last = hop.tried + 1 >= len(hop.placements)
-        if last and (hop.failed < self.sensing.version or hop.backoff < self.setup.tuning.max_backoff):
+        if last and (hop.failed < self.knowledge.version or hop.backoff < self.setup.tuning.max_backoff):
             return None
         before = self._rooms(i)
         hop.tried = 0 if last else hop.tried + 1
@@ -369,9 +370,9 @@ class UnitLeader:
         standing = plan.unwind[hop.unwound :]
         if task.exit is None or len(standing) < 2:
             return plan
-        world = self.sensing.world
-        no_pivot = self.setup.transient(world, self.index, self.granted) | frozenset(self._on_their_way(world))
-        order = leaving_order(world.states, motion_rules(self.setup.rule), standing, task.exit, task.region, no_pivot)
+        knows = self.knowledge
+        no_pivot = self.setup.transient(knows.cell_of, self.index, self.granted) | frozenset(self._on_their_way())
+        order = leaving_order(knows.states, motion_rules(self.setup.rule), standing, task.exit, task.region, no_pivot)
         return plan if order is None else replace(plan, unwind=plan.unwind[: hop.unwound] + order)
 
     def on_reached(self, catom: int, step: Step) -> list[Action]:

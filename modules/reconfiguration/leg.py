@@ -1,7 +1,7 @@
 """The moving Catom's legs: the way to the cell of one order, and the rules it walks it by.
 
 A Catom told to go somewhere starts a :class:`Leg`: the goal, the region it may use, and what it
-must watch for. :class:`LegWalker` decides its motions on the occupancy it senses: the next A*
+must watch for. :class:`LegWalker` decides its motions on the occupancy it knows (:mod:`.knowledge`): the next A*
 motion, the motions on a shortest way (what the policy chooses among), whether to hold, to make
 room for a unit-mate, or to give way to another unit (docs/reconfiguration.md §3.3).
 """
@@ -17,7 +17,8 @@ from ...sim.faults import NO_FAULTS
 from ...sim.lattice import Cell, neighbours, second_ring, world_position
 from ...sim.motion_rules import EMPTY, OCCUPIED, MotionRules
 from ...sim.world import Motion, feasible_motions
-from .plan_setup import ReconfigurationSetup, Sensing
+from .knowledge import Knowledge
+from .plan_setup import ReconfigurationSetup
 from .step import Step
 
 
@@ -37,7 +38,7 @@ class Leg:
     cleared: bool = True  # told the leader it is clear of ``clear_of`` (or need not)
     blocked: set[tuple[Cell, Cell]] = field(default_factory=set)  # motions a broken connector forbids (the world said so)
     path: list[Cell] | None = None
-    tried: int = -1  # sensing version of the last failed path search
+    tried: int = -1  # knowledge version of the last failed path search
     policy: bool = False  # the policy drives this leg (until it fails)
     trail: list[Cell] = field(default_factory=list)  # cells of this leg so far, the current one last
     stuck: int = 0  # rounds in a row without a way
@@ -80,28 +81,28 @@ class Leg:
 
 
 class LegWalker:
-    """How Catom ``node_id`` of unit ``unit`` walks its legs, on the occupancy it reads from ``sensing``.
+    """How Catom ``node_id`` of unit ``unit`` walks its legs, on the occupancy it knows.
 
     It keeps what it has seen of its unit-mates' motions (who moved lately), which the holding
-    rule reads; everything else it reads afresh from the sensed occupancy.
+    rule reads; everything else it reads afresh from its knowledge.
     """
 
     def __init__(
-        self, setup: ReconfigurationSetup, node_id: int, unit: int, sensing: Sensing, rules: MotionRules, memo: ReachMemo
+        self, setup: ReconfigurationSetup, node_id: int, unit: int, knowledge: Knowledge, rules: MotionRules, memo: ReachMemo
     ) -> None:
         self.setup = setup
         self.node_id = node_id
         self.unit = unit
-        self.sensing = sensing
+        self.knowledge = knowledge
         self.rules = rules
         self.memo = memo
         self.tuning = setup.tuning
         self.seen: dict[int, tuple[Cell, int]] = {}  # unit-mate -> where it was last seen, and when it got there
-        self._watched: tuple[int, Step, list[Cell]] | None = None  # (sensing version, leg step, movers) last looked up
+        self._watched: tuple[int, Step, list[Cell]] | None = None  # (knowledge version, leg step, movers) last looked up
 
     def motions(self, here: Cell) -> list[Motion]:
-        """The motions the rules allow from ``here`` on the sensed occupancy."""
-        return feasible_motions(self.sensing.world.states, self.rules, self.node_id, here, NO_FAULTS)
+        """The motions the rules allow from ``here`` on the occupancy it knows."""
+        return feasible_motions(self.knowledge.states, self.rules, self.node_id, here, NO_FAULTS)
 
     def holding(self, leg: Leg, here: Cell) -> bool:
         """Held, and standing within ``hold_from_exit`` of the goal or ``hold_from_mates`` of a unit-mate on its way.
@@ -129,12 +130,12 @@ class LegWalker:
         leg.held_for += 1
         if leg.held_for < self.tuning.make_room_after:
             return None
-        world, states, rules = self.sensing.world, self.sensing.world.states, self.rules
+        knows, states, rules = self.knowledge, self.knowledge.states, self.rules
         mine = _distance(here, leg.goal)
-        contacts = [c for c in neighbours(here) if world.module_at(c) is not None]
+        contacts = [c for c in neighbours(here) if knows.module_at(c) is not None]
         ahead = []
         for cell in (*neighbours(here), *second_ring(here)):
-            mate = world.module_at(cell)
+            mate = knows.module_at(cell)
             if mate is None or cell not in leg.region or cell in leg.fills or self.setup.unit_of.get(mate) != self.unit:
                 continue
             if _distance(cell, leg.goal) < mine and (
@@ -162,12 +163,13 @@ class LegWalker:
         Looked up once per round and leg (the occupancy changes only between rounds), however many
         times the Catom asks itself whether to hold.
         """
-        world, unit_of, now, memory = self.sensing.world, self.setup.unit_of, self.sensing.version, self.tuning.mover_memory
+        knows, unit_of, memory = self.knowledge, self.setup.unit_of, self.tuning.mover_memory
+        now = knows.version
         if self._watched is not None and self._watched[:2] == (now, leg.step):
             return self._watched[2]
         out = []
         for cell in leg.region:
-            mate = world.module_at(cell)
+            mate = knows.module_at(cell)
             if mate is None or mate == self.node_id or unit_of.get(mate) != self.unit:
                 continue
             seen = self.seen.get(mate)
@@ -189,9 +191,9 @@ class LegWalker:
         into a cell where it would have no motion at all (two Catoms stepping aside at once could
         wall each other in).
         """
-        unit_of, world = self.setup.unit_of, self.sensing.world
+        unit_of, knows = self.setup.unit_of, self.knowledge
         patient = leg.stuck >= 3 * self.tuning.yield_after
-        near = (world.module_at(c) for c in (*neighbours(here), *second_ring(here)))
+        near = (knows.module_at(c) for c in (*neighbours(here), *second_ring(here)))
         ahead = [m for m in near if m is not None and m in unit_of and (patient or unit_of[m] < self.unit)]
         if not ahead:
             return None
@@ -199,8 +201,8 @@ class LegWalker:
         if not moves:
             return None
         back = leg.trail[-2] if len(leg.trail) > 1 else None
-        others = [world.cell_of(m) for m in ahead]
-        best = max(moves, key=lambda m: (m.target == back, min(math.dist(m.target, c) for c in others)))
+        others = [c for m in ahead if (c := knows.cell_of(m)) is not None]
+        best = max(moves, key=lambda m: (m.target == back, min((math.dist(m.target, c) for c in others), default=0.0)))
         leg.stuck = 0
         leg.pause = self.tuning.yield_pause
         leg.path = None
@@ -215,31 +217,33 @@ class LegWalker:
         ]
 
     def shortest_way(self, leg: Leg, here: Cell, targets: list[Cell]) -> set[Cell]:
-        """Those of ``targets`` that bring this Catom closer to the goal, on the sensed occupancy.
+        """Those of ``targets`` that bring this Catom closer to the goal, on the occupancy it knows.
 
         A rotation is not always reversible, and here the others keep moving: unmasked, a policy
         that has only seen a small scaffold can take a Catom into a pocket with no way on, and even a
         detour that keeps the goal reachable can end in one once the unit's next Catoms take their
         cells around it. So the policy chooses among the motions on a shortest way. The entry it left
-        is read as taken (the next Catom of the unit arrives there), and the occupancy as
-        :meth:`reading` gives it, first with the unit's final cells filled, as A* reads them.
+        is read as taken (the next Catom of the unit arrives there) unless no way is left so, and the
+        occupancy as :meth:`reading` gives it, first with the unit's final cells filled: as A* reads them.
         """
-        states = self.sensing.world.states
+        states = self.knowledge.states
         refill = frozenset() if leg.refill is None else frozenset({leg.refill})
         ways: set[Cell] = set()
         with states.reading(empty=[here]):
             filled = {c for c in refill if states.get(c) == EMPTY}  # the entry, read as taken (it may be the cell just left)
-            with states.reading(occupied=filled):
-                for fills in leg.readings():
-                    with self.reading(leg, fills):
-                        ways = self._closer(leg, here, targets, refill | fills)
-                    if ways:
-                        return ways - fills - filled
+            for fills in leg.readings():
+                with self.reading(leg, fills):
+                    with states.reading(occupied=filled):
+                        ways = self._closer(leg, here, targets, refill | fills) - filled
+                    if not ways and refill:
+                        ways = self._closer(leg, here, targets, fills)
+                if ways:
+                    return ways - fills
         return ways
 
     def _closer(self, leg: Leg, here: Cell, targets: list[Cell], no_pivot: frozenset[Cell]) -> set[Cell]:
         """Those of ``targets`` in the region from which the goal is fewer motions away than from ``here``."""
-        states = self.sensing.world.states
+        states = self.knowledge.states
 
         def to_goal(cell: Cell) -> float:
             return self.memo.reach(states, self.rules, cell, leg.region, False, no_pivot).get(leg.goal, math.inf)
@@ -255,15 +259,15 @@ class LegWalker:
         reaches the goal, which leaves it first: read as taken, the goal would leave the Catom
         without a way for a round, and a policy leg would give up to A* there and then.
         """
-        return self.sensing.world.states.reading(occupied=fills, empty=[leg.goal] if leg.held else [])
+        return self.knowledge.states.reading(occupied=fills, empty=[leg.goal] if leg.held else [])
 
     def astar_step(self, leg: Leg, here: Cell) -> Motion | None:
-        """The next rotation towards the goal on the sensed occupancy, or None to wait for a way."""
-        states = self.sensing.world.states
+        """The next rotation towards the goal on the occupancy it knows, or None to wait for a way."""
+        states = self.knowledge.states
         motions = self.motions(here)
         path = leg.path
         if path is None or not self._holds(here, path, motions):
-            if leg.tried == self.sensing.version:
+            if leg.tried == self.knowledge.version:
                 return None
             blocked = frozenset(leg.blocked)
             path = None
@@ -276,7 +280,7 @@ class LegWalker:
                     break
             leg.path = path
             if path is None:
-                leg.tried = self.sensing.version
+                leg.tried = self.knowledge.version
                 return None
         found = next((m for m in motions if m.target == path[1]), None)
         if found is None:
@@ -295,8 +299,8 @@ class LegWalker:
         return len(path) < 3 or any(m.target == path[2] for m in self.onward(here, path[1]))
 
     def onward(self, here: Cell, cell: Cell) -> list[Motion]:
-        """The motions this Catom, now in ``here``, would have from ``cell`` one motion away, on the sensed occupancy."""
-        states = self.sensing.world.states
+        """The motions this Catom, now in ``here``, would have from ``cell`` one motion away, on the occupancy it knows."""
+        states = self.knowledge.states
         states.set(here, EMPTY)
         try:
             return feasible_motions(states, self.rules, self.node_id, cell, NO_FAULTS)

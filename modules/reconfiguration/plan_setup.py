@@ -8,17 +8,16 @@ where its Catoms come from and go to, and the cells they may use.
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Protocol
 
 from ...planner.mm_graph import mm_neighbours
 from ...planner.plan import MoveKind, ReconfigurationPlan, UnitMove
 from ...planner.stream_task import StreamTask
-from ...sim.lattice import Cell
+from ...sim.lattice import Cell, Grid
 from ...sim.motion_rules import DEFAULT_RULE
 from ...sim.scaffold import MM_DIRECTIONS, MMCoord, Scaffold, Tiling
-from ...sim.world import World
 from .step import MAX_ROOMS, Segment, borrowed
 from .tuning import DEFAULT_TUNING, ReconfigurationTuning
 
@@ -59,6 +58,8 @@ class ReconfigurationSetup:
     tiling: Tiling
     units: tuple[Unit, ...]
     keeper: int
+    grid: Grid
+    initial_cells: frozenset[Cell]  # the initial shape: every cell a Catom stands in at the start
     method: str = "astar"
     rule: str = DEFAULT_RULE
     tuning: ReconfigurationTuning = DEFAULT_TUNING
@@ -91,7 +92,7 @@ class ReconfigurationSetup:
         owner = {c: coord for coord, mm in scaffold.meta_modules.items() for c in mm.cells}
         staying = sorted(m.id for m in world if m.id not in carried and m.id not in dead and owner[m.cell] in plan.target)
         keeper = staying[0] if staying else units[0].leader
-        return cls(plan, scaffold.tiling, units, keeper, method, rule, tuning)
+        return cls(plan, scaffold.tiling, units, keeper, world.grid, frozenset(world.cells), method, rule, tuning)
 
     @cached_property
     def unit_of(self) -> dict[int, int]:
@@ -165,11 +166,12 @@ class ReconfigurationSetup:
         """The cells each unit ends in (a Catom there never moves again)."""
         return tuple(frozenset(self.task(u.move.index, Segment(0, self.n_hops(u.move.index))).finals) for u in self.units)
 
-    def transient(self, world: World, index: int, held: set[MMCoord]) -> frozenset[Cell]:
+    def transient(self, cell_of: Callable[[int], Cell | None], index: int, held: set[MMCoord]) -> frozenset[Cell]:
         """Cells of other units' Catoms that may still move while unit ``index`` holds ``held``: not pivots for it.
 
         A Catom in its final cell stays; so does one in the frame of a source in or next to an MM
         the unit holds (the keeper lets no such source start emptying, see :class:`LightKeeper`).
+        ``cell_of`` says where a Catom is believed to stand (None: not known).
         """
         out = []
         for unit in self.units:
@@ -179,14 +181,7 @@ class ReconfigurationSetup:
             standing = source in held or any(n in held for n in mm_neighbours(source))
             finals = self.finals[unit.move.index]
             for member, start in zip(unit.members, unit.cells, strict=True):
-                cell = world.cell_of(member)
-                if cell not in finals and not (standing and cell == start):
+                cell = cell_of(member)
+                if cell is not None and cell not in finals and not (standing and cell == start):
                     out.append(cell)
         return frozenset(out)
-
-
-class Sensing(Protocol):
-    """The occupancy a Catom planning with A* reads; ``version`` changes whenever a motion happened."""
-
-    world: World
-    version: int

@@ -55,6 +55,8 @@ EXPECTED_KINDS = {
     "FreeToRotate",
     "Coordinate",
     "CoordinateBack",
+    "MotionReport",
+    "Positions",
 }
 
 

@@ -13,12 +13,12 @@ from catomnav.runners.reconfiguration import ReconfigureConfig, run_reconfigurat
 
 # (scenario, method): (rounds, motions, messages, module_to_module, bytes, units_moved)
 OUTCOMES = {
-    ("move-one-step", "astar"): (87, 171, 1302, 102, 36460, 1),
-    ("move-one-step", "rl"): (86, 171, 1463, 252, 40395, 1),
-    ("tower-to-row", "astar"): (140, 292, 2160, 198, 60423, 2),
-    ("tower-to-row", "rl"): (143, 294, 2463, 456, 67962, 2),
-    ("ltoc1", "astar"): (418, 1854, 14529, 1321, 439769, 6),
-    ("ltoc1", "rl"): (413, 1825, 15838, 2702, 473117, 6),
+    ("move-one-step", "astar"): (87, 171, 1657, 457, 46649, 1),
+    ("move-one-step", "rl"): (85, 175, 1901, 676, 52549, 1),
+    ("tower-to-row", "astar"): (140, 292, 2698, 736, 77267, 2),
+    ("tower-to-row", "rl"): (149, 304, 3195, 1143, 89742, 2),
+    ("ltoc1", "astar"): (418, 1854, 18423, 5215, 684968, 6),
+    ("ltoc1", "rl"): (432, 1880, 21316, 7798, 766373, 6),
 }
 
 
