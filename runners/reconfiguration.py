@@ -34,9 +34,9 @@ and the repeated sends are counted (in the totals and in ``retries``), the same 
 from __future__ import annotations
 
 import time
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -44,12 +44,12 @@ import numpy as np
 from ..messaging import NO_LOSS, TRANSPORTS, WORLD_ID, CounterSnapshot, LossModel, result_messages
 from ..messaging.rounds import BARRIER_TIMEOUT_S, MemoryRounds, RoundDelivery, ZenohRounds
 from ..modules.reconfiguration import METHODS, ReconfigurationCatom, ReconfigurationSetup, ReconfigurationTuning
+from ..modules.reconfiguration.crew import Crew
 from ..modules.reconfiguration.tuning import DEFAULT_TUNING
-from ..modules.runtime import VirtualClock
+from ..modules.runtime import VirtualClock, format_ids
 from ..planner.maxflow import plan_two_stage
 from ..planner.placement_search import PlanCache
 from ..planner.plan import ReconfigurationPlan
-from ..planner.traffic_light import Deadlock, deadlock_in
 from ..policies.numpy_policy import DEFAULT_POLICY, load_policy
 from ..sim.cell_guard import CellGuard
 from ..sim.faults import FAULT_KINDS, ConnectorFault, DeadModule, Fault, FaultyCell, describe
@@ -63,6 +63,7 @@ from ..sim.reconfiguration_scenarios import (
 from ..sim.scaffold import MMCoord, Scaffold
 from ..sim.world import World
 from ..sim.world_authority import RoundAuthority, is_connected
+from .reconfiguration_processes import ProcessCrew
 from .run_id import run_id
 
 FLOWS = ("spread", "edmonds-karp")  # the global flow of the plan (see ``plan_two_stage``)
@@ -93,6 +94,7 @@ class ReconfigureConfig:
     seed: int = 0
     policy: str = DEFAULT_POLICY
     sessions: int = 2  # zenoh: client sessions the Catoms are spread over
+    processes: int | None = None  # zenoh: OS processes hosting the Catoms (None: the Catoms in this process)
     max_rounds: int = 50_000
     stall_rounds: int = STALL_ROUNDS
     verify: bool = False  # check connectivity and collisions after every round (slow on large runs)
@@ -115,6 +117,11 @@ class ReconfigureConfig:
             raise ValueError("faults must be >= 0")
         if self.sessions < 1:
             raise ValueError("sessions must be at least 1")
+        if self.processes is not None:
+            if self.transport != "zenoh" or self.processes < 1:
+                raise ValueError("processes go with the zenoh transport and must be at least 1")
+            if self.tuning != DEFAULT_TUNING or self.loss != NO_LOSS:
+                raise ValueError("Catoms in their own processes run with the default tuning and no loss")
         if not 0 < self.barrier_timeout <= 3600:
             raise ValueError("the barrier timeout must be in (0, 3600] seconds")
 
@@ -130,7 +137,7 @@ class Stall:
     """Why a run stopped early: the MM-level waiting cycle if there is one, and what every pending unit waits for."""
 
     round: int
-    deadlock: Deadlock | None
+    deadlock: str | None  # the MM-level waiting cycle, in words
     waiting: tuple[str, ...]
     livelock: bool = False  # Catoms kept moving, but none reached the cell it was sent to
 
@@ -139,7 +146,7 @@ class Stall:
             head = f"Catoms kept moving, none reaching its cell, for {LIVELOCK_ROUNDS} rounds (stopped at round {self.round})"
         else:
             head = f"no Catom moved for the last rounds (stopped at round {self.round})"
-        body = [str(self.deadlock)] if self.deadlock else []
+        body = [self.deadlock] if self.deadlock else []
         return "; ".join([head, *body, *self.waiting[:8]])
 
 
@@ -319,6 +326,7 @@ class Reconfiguration:
         self.faults: list[Fault] = []
         self.catoms: list[ReconfigurationCatom] = []
         self.authority: RoundAuthority | None = None
+        self.processes: ProcessCrew | None = None  # with ``config.processes``: the Catom processes of the run
         self.world: World | None = None
         self.initial_world: World | None = None
 
@@ -345,134 +353,180 @@ class Reconfiguration:
         self.initial_world = world.copy()
         dead = frozenset(f.module for f in self.faults if isinstance(f, DeadModule))
         setup = ReconfigurationSetup.of(plan, scaffold, dead, config.method, tuning=config.tuning)
-        delivery = self._delivery()
+        run = run_id()  # the same length on every transport, so byte counts agree
+        if config.processes is not None:
+            return self._in_processes(run, world, setup, dead, began, progress)
+        delivery: RoundDelivery = (
+            ZenohRounds(run, config.sessions, config.loss, config.barrier_timeout)
+            if config.transport == "zenoh"
+            else MemoryRounds(run, config.loss)
+        )
         try:
-            return self._run(delivery, world, setup, began, progress)
+            authority = self.authority = RoundAuthority(
+                delivery.transport_for(WORLD_ID), world, CellGuard(), verify=config.verify
+            )
+            cache = PlanCache(setup.rule, setup.tuning.search)
+            clock = VirtualClock()
+            self.catoms = [
+                ReconfigurationCatom(delivery.transport_for(node), node, self.policy, clock, setup, cache)
+                for node in sorted(authority.live)
+            ]
+            return self._run(LocalCrew(delivery, self.catoms, cache), authority, began, progress)
         finally:
             delivery.close()
 
-    def _delivery(self) -> RoundDelivery:
-        run = run_id()  # the same length on both transports, so byte counts agree
-        config = self.config
-        if config.transport == "zenoh":
-            return ZenohRounds(run, config.sessions, config.loss, config.barrier_timeout)
-        return MemoryRounds(run, config.loss)
-
-    def _run(
+    def _in_processes(
         self,
-        delivery: RoundDelivery,
+        run: str,
         world: World,
         setup: ReconfigurationSetup,
+        dead: frozenset[int],
         began: float,
         progress: RoundProgress | None,
     ) -> ReconfigureResult:
+        config = self.config
+        live = sorted(frozenset(world.ids) - dead)
+        assert config.processes is not None
+        crew = self.processes = ProcessCrew(run, live, config.processes)
+        try:
+            authority = self.authority = RoundAuthority(crew.transport, world, CellGuard(), verify=config.verify)
+            crew.spawn(self._host_args(dead))
+            return self._run(crew, authority, began, progress)
+        finally:
+            crew.close()
+
+    def _host_args(self, dead: frozenset[int]) -> list[str]:
+        """What a Catom process is given to compute the same set-up: the shapes, the flow, the method, the policy."""
+        config = self.config
+        if config.scenario:
+            shapes = ["--scenario", config.scenario]
+        else:
+            shapes = ["--initial", str(config.initial), "--target", str(config.target)]
+        policy = config.policy if config.policy == DEFAULT_POLICY else str(Path(config.policy).resolve())
+        args = [*shapes, "--flow", config.flow, "--method", config.method, "--policy", policy]
+        return args + (["--dead", format_ids(sorted(dead))] if dead else [])
+
+    def _run(self, crew: Crew_, authority: RoundAuthority, began: float, progress: RoundProgress | None) -> ReconfigureResult:
         scenario, plan, config, scaffold = self.scenario, self.plan, self.config, self.scaffold
         assert scenario is not None and plan is not None and scaffold is not None
-        authority = self.authority = RoundAuthority(delivery.transport_for(WORLD_ID), world, CellGuard(), verify=config.verify)
-        cache = PlanCache(setup.rule, setup.tuning.search)
-        clock = VirtualClock()
-        catoms = self.catoms = [
-            ReconfigurationCatom(delivery.transport_for(node), node, self.policy, clock, setup, cache)
-            for node in sorted(authority.live)
-        ]
-        delivery.wait_ready()
-        for catom in catoms:
-            catom.startup()
-        delivery.deliver_world()
+        world = authority.world
+        crew.start()
+        crew.deliver_world()
         authority.start()
-        leaders = [c.leader for c in catoms if c.leader is not None]
+        units = len(plan.moves)
         stall: Stall | None = None
         quiet = 0
         rounds = 0
         arrivals, arrived_at = 0, 0  # legs ended so far, and the round the last one did
-        while not all(leader.finished for leader in leaders) and rounds < config.max_rounds:
+        while crew.finished < units and rounds < config.max_rounds:
             rounds += 1
-            delivery.deliver_modules()
-            for catom in catoms:
-                if catom.inbox or catom.busy:
-                    catom.on_round(act=False)
-            self._waves(delivery, act=False)
-            for catom in catoms:
-                if catom.inbox or catom.busy:
-                    catom.on_round()
-            self._waves(delivery, act=True)
-            delivery.deliver_world()
+            for act in (False, True):  # first hear what the last round changed, then act on it
+                crew.wave(deliver=not act, busy=True, act=act)
+                for _ in range(MESSAGE_HOPS):
+                    if not crew.wave(deliver=True, busy=False, act=act):
+                        break
+            crew.deliver_world()
+            crew.bury(authority)
             if authority.end_round():
                 quiet = 0
             else:
                 quiet += 1
             if quiet >= config.stall_rounds:
-                stall = self._stall(rounds - quiet)
+                stall = self._stall(crew, rounds - quiet)
                 break
-            ended = sum(c.arrivals for c in catoms)
+            ended = crew.arrivals
             if ended != arrivals:
                 arrivals, arrived_at = ended, rounds
             elif rounds - arrived_at >= LIVELOCK_ROUNDS:
-                stall = self._stall(rounds, livelock=True)
+                stall = self._stall(crew, rounds, livelock=True)
                 break
             if progress is not None and rounds % PROGRESS_EVERY == 0:
-                progress(rounds, sum(leader.finished for leader in leaders), len(leaders))
+                progress(rounds, crew.finished, units)
         else:
-            if not all(leader.finished for leader in leaders):
-                stall = self._stall(rounds - quiet)
+            if crew.finished < units:
+                stall = self._stall(crew, rounds - quiet)
         time_steps = stall.round if stall else rounds
         tally = authority.tally
+        finished = crew.finished
+        tallies, counts, plans = crew.end()
         return ReconfigureResult(
             scenario=scenario.name,
             method=config.method,
             transport=config.transport,
             flow=config.flow,
             catoms=len(world),
-            units=len(plan.moves),
-            units_moved=sum(leader.finished for leader in leaders),
+            units=units,
+            units_moved=finished,
             target_reached=set(world.cells) == target_cells(scaffold, plan),
             connected=is_connected(world),
             collisions=tally.collisions,
             iterations=len(plan.iterations),
             time_steps=time_steps,
             motions=tally.motions,
-            messages=delivery.snapshot(),
+            messages=counts,
             denials=dict(tally.denials),
-            faults=[describe(f) for f in self.faults],
-            policy_legs=sum(c.policy_legs for c in catoms),
-            fallbacks=sum(c.fallbacks for c in catoms),
-            fallback_reasons=dict(sorted(sum((c.fallback_reasons for c in catoms), Counter()).items())),
-            fallback_mms=_by_mm(sum((c.fallback_mms for c in catoms), Counter())),
-            decisions=sum(c.decisions for c in catoms),
-            forced=sum(c.forced for c in catoms),
-            plans={"searched": cache.misses, "cached": cache.hits},
+            faults=[describe(f) for f in self.faults]
+            + [f"dead: {format_ids(crew.buried)} (their process ended)"] * bool(crew.buried),
+            policy_legs=tallies["policy_legs"],
+            fallbacks=tallies["fallbacks"],
+            fallback_reasons=dict(sorted(tallies["fallback_reasons"].items())),
+            fallback_mms=dict(sorted(tallies["fallback_mms"].items(), key=lambda kv: tuple(map(int, kv[0].split(","))))),
+            decisions=tallies["decisions"],
+            forced=tallies["forced"],
+            plans={"searched": plans[0], "cached": plans[1]},
             stall=stall,
             wall_s=time.perf_counter() - began,
             loss=config.loss.module,
             world_loss=config.loss.world,
         )
 
-    def _waves(self, delivery: RoundDelivery, act: bool) -> None:
-        """Let the Catoms that got messages handle them (and act, with ``act``), wave after wave, ``MESSAGE_HOPS`` at most."""
-        for _ in range(MESSAGE_HOPS):
-            if not delivery.deliver_modules():
-                break
-            for catom in self.catoms:
-                if catom.inbox:
-                    catom.on_round(act)
-
-    def _stall(self, at: int, livelock: bool = False) -> Stall:
-        keeper = next((c.keeper for c in self.catoms if c.keeper is not None), None)
-        deadlock = deadlock_in(keeper.wait_links()) if keeper is not None else None
-        waiting = [w for c in self.catoms if c.leader is not None for w in c.leader.waiting()]
-        stuck = [
-            f"catom {c.node_id} (unit {c.unit}) at {c.cell} cannot reach {c.leg.goal}"
-            for c in self.catoms
-            if c.leg is not None
-        ]
-        blocked_by_light = [w for w in waiting if "waits for the light" in w]
-        under_way = [w for w in waiting if "waits for the light" not in w]
-        return Stall(at, deadlock, tuple(under_way + stuck + blocked_by_light), livelock)  # the cause first, then who waits
+    def _stall(self, crew: Crew_, at: int, livelock: bool = False) -> Stall:
+        told = crew.waiting()
+        causes = told["under_way"] + told["stuck"] + told["for_light"]  # the cause first, then who waits
+        return Stall(at, told["deadlock"], tuple(causes), livelock)
 
 
-def _by_mm(counts: Counter[MMCoord]) -> dict[str, int]:
-    """Counts by MM, keyed ``"x,y,z"`` in MM order (JSON keys are strings)."""
-    return {",".join(map(str, mm)): n for mm, n in sorted(counts.items())}
+class LocalCrew:
+    """The Catoms of a run in this process, on ``delivery`` (in memory, or on Zenoh sessions of this process)."""
+
+    def __init__(self, delivery: RoundDelivery, catoms: list[ReconfigurationCatom], cache: PlanCache) -> None:
+        self.delivery = delivery
+        self.crew = Crew(catoms)
+        self.cache = cache
+        self.buried: list[int] = []
+
+    def start(self) -> None:
+        self.delivery.wait_ready()
+        for catom in self.crew.catoms:
+            catom.startup()
+
+    def wave(self, deliver: bool, busy: bool, act: bool) -> int:
+        handed = self.delivery.deliver_modules() if deliver else 0
+        self.crew.wave(busy, act)
+        return handed
+
+    def deliver_world(self) -> int:
+        return self.delivery.deliver_world()
+
+    def bury(self, authority: RoundAuthority) -> list[int]:
+        return []  # Catoms in this process end with it
+
+    @property
+    def arrivals(self) -> int:
+        return self.crew.arrivals
+
+    @property
+    def finished(self) -> int:
+        return self.crew.finished
+
+    def waiting(self) -> dict[str, Any]:
+        return self.crew.waiting()
+
+    def end(self) -> tuple[dict[str, Any], CounterSnapshot, list[int]]:
+        return self.crew.tallies(), self.delivery.snapshot(), [self.cache.misses, self.cache.hits]
+
+
+Crew_ = LocalCrew | ProcessCrew  # the Catoms of a run, wherever they run
 
 
 def run_reconfiguration(config: ReconfigureConfig) -> ReconfigureResult:

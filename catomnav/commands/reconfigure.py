@@ -68,6 +68,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="zenoh only: client sessions the Catoms are spread over (default: 2)",
     )
+    p.add_argument(
+        "--processes",
+        type=int_range(1, 1024),
+        metavar="N",
+        help="zenoh only: host the Catoms in N OS processes of their own (the world and the keeper's light stay here)",
+    )
     p.add_argument("--faults", type=fault_count, default=0, metavar="K", help="faults on the MMs the units cross (default: 0)")
     p.add_argument("--kind", choices=FAULT_KINDS, default="connector", help="fault kind (default: connector)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the fault draw (default: 0)")
@@ -88,6 +94,12 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
         raise UsageError("--target goes with --initial (a --scenario has its own target)")
     if args.sessions is not None and args.transport != "zenoh":
         raise UsageError("--sessions goes with --transport zenoh")
+    if args.processes is not None and args.transport != "zenoh":
+        raise UsageError("--processes goes with --transport zenoh")
+    if args.processes is not None and args.sessions is not None:
+        raise UsageError("--processes and --sessions do not go together (each process has one session)")
+    if args.processes is not None and (args.loss or args.world_loss):
+        raise UsageError("--processes goes without --loss and --world-loss")
     with as_usage_error():
         return ReconfigureConfig(
             scenario=args.scenario,
@@ -97,6 +109,7 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
             transport=args.transport,
             flow=args.flow,
             sessions=2 if args.sessions is None else args.sessions,
+            processes=args.processes,
             faults=args.faults,
             kind=args.kind,
             seed=args.seed,

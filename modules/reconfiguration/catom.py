@@ -49,6 +49,7 @@ from .knowledge import Knowledge, Position
 from .leader import Action, Order, UnitLeader
 from .leg import Leg, LegWalker
 from .plan_setup import ReconfigurationSetup
+from .relay import PositionRelay
 from .step import Step
 
 
@@ -78,6 +79,7 @@ class ReconfigurationCatom(Catom):
         self.inbox: list[Message] = []
         self.unit = setup.unit_of.get(node_id)
         self.keeper = LightKeeper(setup, node_id) if node_id == setup.keeper else None
+        self.relay = PositionRelay(setup) if self.keeper is not None else None
         # Only a Catom that moves, leads or keeps the lights needs to know where the others are.
         self.knowledge = Knowledge(setup) if self.unit is not None or self.keeper is not None else None
         knows = self.knowledge
@@ -142,6 +144,9 @@ class ReconfigurationCatom(Catom):
             self._go()
         if not act:
             self._pass_on()
+            if self.relay is not None:
+                for unit in self.relay.in_play:
+                    self._relay(unit)
 
     # --- what it knows -----------------------------------------------------------------------
     def on_neighbour_changed(self, msg: NeighbourChanged) -> None:
@@ -181,13 +186,11 @@ class ReconfigurationCatom(Catom):
             return
         knows.learn((m, c) for m, c in msg.entries if m != self.node_id)
 
-    def _tell(self, receiver: int, about: list[int] | None = None, skip: frozenset[int] = frozenset()) -> None:
+    def _tell(self, receiver: int, about: list[int] | None = None) -> None:
         """Send ``receiver`` the positions it has not heard from this Catom yet (of ``about``, if given)."""
         knows = self.knowledge
         assert knows is not None
-        entries: list[Position] = [
-            (m, c) for m, c in knows.since(self._told.get(receiver, 0), about) if m != receiver and m not in skip
-        ]
+        entries: list[Position] = [(m, c) for m, c in knows.since(self._told.get(receiver, 0), about) if m != receiver]
         self._told[receiver] = knows.heard
         if entries:
             self._send(Positions(tuple(entries), **self.endpoint.envelope(receiver)))
@@ -209,6 +212,9 @@ class ReconfigurationCatom(Catom):
             return
         for catom in sorted(self._on_legs):
             self._tell(catom)
+        if self.keeper is None:
+            assert self.unit is not None
+            self._tell(self.setup.keeper, about=list(self.setup.units[self.unit].members))
 
     # --- roles talking ---------------------------------------------------------------------
     def on_run_control(self, msg: RunControl) -> None:
@@ -239,16 +245,28 @@ class ReconfigurationCatom(Catom):
                 self._send(msg)
 
     def _keeper_handle(self, msg: LightRequest | LightRelease) -> None:
-        assert self.keeper is not None
-        grants = self.keeper.on_request(msg) if isinstance(msg, LightRequest) else self.keeper.on_release(msg)
+        assert self.keeper is not None and self.relay is not None
+        if isinstance(msg, LightRequest):
+            self.relay.asked(msg.unit, msg.target)
+            grants = self.keeper.on_request(msg)
+        else:
+            self.relay.released(msg.unit, msg.target)
+            grants = self.keeper.on_release(msg)
         for grant in grants:
+            self.relay.granted(grant.unit)
             if grant.receiver == self.node_id:
                 self.on_light_grant(grant)
             else:
-                unit = self.setup.unit_of.get(grant.receiver)
-                mates = frozenset(self.setup.units[unit].members) if unit is not None else frozenset()
-                self._tell(grant.receiver, skip=mates)
+                self._relay(grant.unit)  # what it has not heard of, in and beside the MM it may now enter
                 self._send(grant)
+
+    def _relay(self, unit: int) -> None:
+        """The keeper tells ``unit``'s leader where other units' Catoms went in and next to the MMs it holds."""
+        assert self.relay is not None and self.knowledge is not None
+        leader = self.setup.units[unit].leader
+        entries = self.relay.news_for(unit, self.knowledge)
+        if entries and leader != self.node_id:
+            self._send(Positions(tuple(entries), **self.endpoint.envelope(leader)))
 
     def on_light_request(self, msg: LightRequest) -> None:
         if self.keeper is not None and msg.level == Level.MM and self._from_its_leader(msg):

@@ -13,12 +13,12 @@ from catomnav.runners.reconfiguration import ReconfigureConfig, run_reconfigurat
 
 # (scenario, method): (rounds, motions, messages, module_to_module, bytes, units_moved)
 OUTCOMES = {
-    ("move-one-step", "astar"): (87, 171, 1657, 457, 46649, 1),
-    ("move-one-step", "rl"): (85, 175, 1901, 676, 52549, 1),
-    ("tower-to-row", "astar"): (140, 292, 2698, 736, 77267, 2),
-    ("tower-to-row", "rl"): (149, 304, 3195, 1143, 89742, 2),
-    ("ltoc1", "astar"): (418, 1854, 18423, 5215, 684968, 6),
-    ("ltoc1", "rl"): (432, 1880, 21316, 7798, 766373, 6),
+    ("move-one-step", "astar"): (87, 171, 1768, 568, 49949, 1),
+    ("move-one-step", "rl"): (85, 175, 2015, 790, 55927, 1),
+    ("tower-to-row", "astar"): (140, 292, 2875, 913, 82517, 2),
+    ("tower-to-row", "rl"): (149, 304, 3378, 1326, 95100, 2),
+    ("ltoc1", "astar"): (418, 1854, 20489, 7281, 726748, 6),
+    ("ltoc1", "rl"): (432, 1880, 23449, 9931, 809472, 6),
 }
 
 

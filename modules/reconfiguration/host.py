@@ -1,0 +1,126 @@
+"""One OS process hosting reconfiguration Catoms on Zenoh: ``python -m catomnav.modules.reconfiguration.host ...``.
+
+Started by ``catomnav reconfigure --transport zenoh --processes N`` (``runners.reconfiguration_processes``)
+with subprocess, never forked. It computes the plan from the shapes it is given, as every Catom
+does (the same set-up everywhere), opens one client session on the run's closed hub with the
+login it reads from its stdin (the first line, never on the command line), and runs its Catoms'
+firmware. It outlives neither its launcher (``modules.host.watch_parent``) nor its stdin.
+
+The round clock comes from the launcher, one JSON line per step on stdin (the simulator's time,
+not a message between Catoms: it is never counted), and each step is answered by one JSON line on
+stdout:
+
+* ``{"op": "start", "groups": [[ids], ...]}``: every Catom says Hello to the world;
+* ``{"op": "wave", "expect": N, "busy": b, "act": a}``: take in messages until ``N`` have come in
+  since the start (``-1``: none now), then let the Catoms that got some (with ``busy``, also those
+  with something under way) handle them, acting if ``act`` (``Crew.wave``);
+* ``{"op": "stall"}``: who waits for whom; ``{"op": "end"}``: the tallies and the message counts, then exit.
+
+Every answer carries ``received`` (messages taken in so far), ``sent`` (messages sent so far to
+each group of ``start``, then to the world), ``arrivals`` and ``finished`` (see ``Crew``).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from collections.abc import Sequence
+
+from ..host import EXIT_RUNTIME, _exit_on_signal, watch_parent
+
+BARRIER_TIMEOUT_S = 30.0  # a message this late is counted late and not waited for again
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    watch_parent()
+    signal.signal(signal.SIGTERM, _exit_on_signal)
+    signal.signal(signal.SIGINT, _exit_on_signal)
+    import argparse
+    import json
+    import time
+
+    from ...messaging import WORLD_ID, DropReason
+    from ...messaging.admission import read_credentials
+    from ...messaging.zenoh_transport import DEFAULT_LEASE_MS, ZenohTransport
+    from ...planner.maxflow import plan_two_stage
+    from ...planner.placement_search import PlanCache
+    from ...policies.numpy_policy import load_policy
+    from ...sim.reconfiguration_scenarios import get_reconfiguration, reconfiguration_from
+    from ..runtime import VirtualClock, parse_ids
+    from .catom import ReconfigurationCatom
+    from .crew import Crew
+    from .plan_setup import METHODS, ReconfigurationSetup
+
+    parser = argparse.ArgumentParser(prog="python -m catomnav.modules.reconfiguration.host", description=__doc__)
+    parser.add_argument("--connect", required=True, help="the hub's locator, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument("--run", required=True, help="run id")
+    parser.add_argument("--ids", required=True, type=parse_ids, help="Catoms to host, e.g. 1-5,9")
+    parser.add_argument("--expect", required=True, type=parse_ids, help="every node of the run, to see alive first")
+    parser.add_argument("--scenario", help="a built-in reconfiguration")
+    parser.add_argument("--initial", help="initial MM set (with --target)")
+    parser.add_argument("--target", help="target MM set (with --initial)")
+    parser.add_argument("--flow", choices=("spread", "edmonds-karp"), default="spread")
+    parser.add_argument("--method", choices=METHODS, default="astar")
+    parser.add_argument("--policy", default="default")
+    parser.add_argument("--dead", default="", type=parse_ids, help="dead modules (faults of the run)")
+    parser.add_argument("--startup-timeout", type=float, default=60.0)
+    parser.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS)
+    args = parser.parse_args(argv)
+    try:
+        credentials = read_credentials(sys.stdin.fileno())
+    except ValueError as error:
+        print(f"{parser.prog}: stdin: {error} (the launcher passes this process's login)", file=sys.stderr)
+        return EXIT_RUNTIME
+    scenario = get_reconfiguration(args.scenario) if args.scenario else reconfiguration_from(args.initial, args.target)
+    plan = plan_two_stage(scenario.initial, scenario.target, spread=args.flow == "spread")
+    setup = ReconfigurationSetup.of(plan, scenario.initial_scaffold(), frozenset(args.dead), args.method)
+    policy = load_policy(args.policy) if args.method == "rl" else None
+    cache = PlanCache(setup.rule, setup.tuning.search)
+    clock = VirtualClock()
+    transport = ZenohTransport(args.run, connect=args.connect, credentials=credentials, lease_ms=args.lease_ms)
+    try:
+        crew = Crew([ReconfigurationCatom(transport, node, policy, clock, setup, cache) for node in args.ids])
+        if not transport.wait_alive(set(args.expect), args.startup_timeout):
+            print(f"{parser.prog}: not every node of the run came up", file=sys.stderr)
+            return EXIT_RUNTIME
+        received = 0
+        groups: list[list[int]] = []
+
+        def answer(**extra: object) -> None:
+            sent = [transport.counter.sent_to(g) for g in groups] + [transport.counter.sent_to((WORLD_ID,))]
+            state = {"received": received, "sent": sent, "arrivals": crew.arrivals, "finished": crew.finished}
+            print(json.dumps(state | extra), flush=True)
+
+        answer(ready=True)
+        for line in sys.stdin:
+            step = json.loads(line)
+            op = step["op"]
+            if op == "start":
+                groups = step["groups"]
+                for catom in crew.catoms:
+                    catom.startup()
+                answer()
+            elif op == "wave":
+                expect, handled = int(step["expect"]), 0
+                deadline = time.monotonic() + BARRIER_TIMEOUT_S
+                while received < expect:
+                    got = transport.dispatch(0.001)
+                    received, handled = received + got, handled + got
+                    if received < expect and time.monotonic() > deadline:
+                        for _ in range(expect - received):
+                            transport.counter.count_dropped(DropReason.LATE)
+                        received = expect  # not waited for again
+                crew.wave(busy=bool(step["busy"]), act=bool(step["act"]))
+                answer(handled=handled)
+            elif op == "stall":
+                answer(waiting=crew.waiting())
+            elif op == "end":
+                answer(tallies=crew.tallies(), counts=transport.counter.snapshot(), plans=[cache.misses, cache.hits])
+                return 0
+        return EXIT_RUNTIME  # the launcher went away
+    finally:
+        transport.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
