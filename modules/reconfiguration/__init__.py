@@ -25,8 +25,9 @@ per Catom (:mod:`.catom`, its event handlers):
 Knowledge (:mod:`.knowledge`): no firmware object reads the world. A Catom knows the plan's
 initial shape, what its body tells it (its motions, who touches each of its connectors) and what
 counted messages tell it: a unit Catom reports each motion to its leader (``MotionReport``), the
-leader passes on to its Catoms on their way what they have not heard (``Positions``), and leaders
-and the light keeper exchange where each unit's Catoms stand as MMs are given back and granted.
+leader passes on to its Catoms on their way what they have not heard (``Positions``) and tells the
+light keeper where its Catoms went, and the keeper tells each unit where other units' Catoms went
+in and next to the MMs it holds (:mod:`.relay`).
 Leaders search placements, and Catoms plan their legs, on that knowledge; what it gets wrong the
 world's denials say, and faults it learns only from the world's denials. Messages are handled in
 batches (what reached a Catom at the start of a round, then each wave of answers within it),

@@ -7,8 +7,8 @@ a Catom and the world: what each role does is in its own file. What a Catom know
 others are it learns from its body and from counted messages (:mod:`.knowledge`); the handlers
 here keep that knowledge and pass it on: a unit Catom reports each of its motions to its leader
 (``MotionReport``), a leader tells its Catoms on their way what they have not heard yet and the
-light keeper where its Catoms stand when it gives an MM back, and the keeper tells a leader, with
-each grant, what it has not heard yet (``Positions``).
+light keeper where its Catoms went, and the keeper tells each unit's leader where other units'
+Catoms went in and next to the MMs it holds (``Positions``, :mod:`.relay`).
 """
 
 from __future__ import annotations

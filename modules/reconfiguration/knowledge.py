@@ -7,12 +7,12 @@ Catoms start; the Catoms no unit carries never move. From then on it learns only
   (``NeighbourChanged``), exact for the twelve cells around it;
 * from messages, each one counted: a unit Catom reports every motion to its leader
   (``MotionReport``); a leader tells the Catoms of its unit on their way what changed since it last
-  told them (``Positions``), and tells the light keeper where its Catoms stand each time it gives
-  an MM back; the keeper passes on, with each grant, what the grantee has not heard yet.
+  told them (``Positions``), and the light keeper where its Catoms went; the keeper tells each unit
+  where other units' Catoms went in and next to the MMs it holds (:mod:`.relay`).
 
-So a leader knows its own unit exactly, and other units' Catoms as they stood when their unit last
-gave an MM back (an MM nobody holds does not change: units move only inside the MMs they hold).
-Where that is out of date the world's denials say so, and the Catom plans again on what it knows.
+So a leader knows its own unit exactly and the others near it a round late at most (units move
+only inside the MMs they hold). Where that is out of date the world's denials say so, and the
+Catom plans again on what it knows.
 """
 
 from __future__ import annotations
