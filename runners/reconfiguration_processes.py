@@ -143,9 +143,12 @@ class ProcessCrew:
 
     def wave(self, deliver: bool, busy: bool, act: bool) -> int:
         """One wave in every process: messages in (if ``deliver``), then the Catoms handle them; returns how many came."""
-        expect = [{"expect": self._sent_to(k) if deliver else -1} for k in range(len(self.children))]
-        answers = self._step({"op": "wave", "busy": busy, "act": act}, expect)
-        return sum(a["handled"] for a in answers if a is not None)
+        handed = 0
+        if deliver:  # every process takes in what was sent to it before any handles it: nothing comes in early
+            expect = [{"expect": self._sent_to(k)} for k in range(len(self.children))]
+            handed = sum(a["handled"] for a in self._step({"op": "drain"}, expect) if a is not None)
+        self._step({"op": "wave", "busy": busy, "act": act})
+        return handed
 
     def deliver_world(self) -> int:
         """Hand the world everything the processes sent it so far (``BARRIER_TIMEOUT_S`` at most)."""

@@ -11,9 +11,11 @@ not a message between Catoms: it is never counted), and each step is answered by
 stdout:
 
 * ``{"op": "start", "groups": [[ids], ...]}``: every Catom says Hello to the world;
-* ``{"op": "wave", "expect": N, "busy": b, "act": a}``: take in messages until ``N`` have come in
-  since the start (``-1``: none now), then let the Catoms that got some (with ``busy``, also those
-  with something under way) handle them, acting if ``act`` (``Crew.wave``);
+* ``{"op": "drain", "expect": N}``: take in messages until ``N`` have come in since the start
+  (the launcher sends it to every process, and waits for every answer, before any wave: so nothing
+  sent during a wave can come in early);
+* ``{"op": "wave", "busy": b, "act": a}``: let the Catoms that got messages (with ``busy``, also
+  those with something under way) handle them, acting if ``act`` (``Crew.wave``);
 * ``{"op": "stall"}``: who waits for whom; ``{"op": "end"}``: the tallies and the message counts, then exit.
 
 Every answer carries ``received`` (messages taken in so far), ``sent`` (messages sent so far to
@@ -100,7 +102,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 for catom in crew.catoms:
                     catom.startup()
                 answer()
-            elif op == "wave":
+            elif op == "drain":
                 expect, handled = int(step["expect"]), 0
                 deadline = time.monotonic() + BARRIER_TIMEOUT_S
                 while received < expect:
@@ -110,8 +112,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                         for _ in range(expect - received):
                             transport.counter.count_dropped(DropReason.LATE)
                         received = expect  # not waited for again
-                crew.wave(busy=bool(step["busy"]), act=bool(step["act"]))
                 answer(handled=handled)
+            elif op == "wave":
+                crew.wave(busy=bool(step["busy"]), act=bool(step["act"]))
+                answer()
             elif op == "stall":
                 answer(waiting=crew.waiting())
             elif op == "end":
