@@ -377,6 +377,10 @@ RouteEntries = Annotated[
 ]
 
 
+MAX_POSITIONS = 4096  # longest Positions: every unit Catom of a large reconfiguration
+PositionsField = Annotated[tuple[tuple[int, Cell], ...], wire.ListOf(wire.Struct(wire.NODE_ID, wire.CELL), MAX_POSITIONS)]
+
+
 @register
 @dataclass(frozen=True, slots=True)
 class HopClosed(Message):
@@ -388,6 +392,17 @@ class HopClosed(Message):
     seq: Seq
     here: CellField  # MM coordinates, three small ints like a cell's
     into: CellField
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class MotionReport(Message):
+    """Reconfiguration: the sender, a unit Catom, has just rotated from ``origin`` to ``cell`` (to its leader)."""
+
+    KIND = 30
+    TRAFFIC = Traffic.MODULE
+    origin: CellField
+    cell: CellField
 
 
 @register
@@ -447,3 +462,13 @@ class LinkClosed(Message):
     source: CellField
     target: CellField
     reason: Annotated[ClosedReason, wire.EnumCode(ClosedReason)]
+
+
+@register
+@dataclass(frozen=True, slots=True)
+class Positions(Message):
+    """Reconfiguration: where unit Catoms stand, ``(catom, cell)``, as the sender knows it (what the receiver has not)."""
+
+    KIND = 31
+    TRAFFIC = Traffic.MODULE
+    entries: PositionsField

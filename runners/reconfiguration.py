@@ -7,10 +7,14 @@ and its next order, a light request and its grant); the world's answers to the r
 come at the start of the next. A round goes:
 
 1. deliver every message sent in the previous round (the world's answers included);
-2. every Catom that got messages, or has something under way, handles them and acts
-   (``ReconfigurationCatom.on_round``) -- the motion requests it sends are for this round;
-3. deliver what the Catoms sent each other meanwhile, and let those that got something act on
-   it, until nothing is left (or ``MESSAGE_HOPS`` times);
+2. every Catom that got messages handles them without acting yet, and what they tell each other
+   about the motions of the last round (reports to the leaders, passed on to the Catoms on their
+   way) is delivered and handled, until nothing is left (or ``MESSAGE_HOPS`` times): a Catom acts
+   on what it can know of the last round's motions;
+3. every Catom that got messages, or has something under way, handles them and acts
+   (``ReconfigurationCatom.on_round``) -- the motion requests it sends are for this round; what
+   the Catoms send each other meanwhile is delivered, and those that got something act on it,
+   until nothing is left (or ``MESSAGE_HOPS`` times);
 4. the world carries out the round's motions together (``RoundAuthority.end_round``).
 
 The plan is G3's two-stage max-flow (``planner.maxflow.plan_two_stage``), its global flow the one
@@ -32,19 +36,27 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..messaging import NO_LOSS, TRANSPORTS, WORLD_ID, CounterSnapshot, LossModel, result_messages
 from ..messaging.rounds import BARRIER_TIMEOUT_S, MemoryRounds, RoundDelivery, ZenohRounds
-from ..modules.reconfiguration import METHODS, ReconfigurationCatom, ReconfigurationSetup, ReconfigurationTuning, Replan
+from ..modules.reconfiguration import (
+    METHODS,
+    LightKeeper,
+    ReconfigurationCatom,
+    ReconfigurationSetup,
+    ReconfigurationTuning,
+    Replan,
+)
+from ..modules.reconfiguration.crew import Crew
 from ..modules.reconfiguration.tuning import DEFAULT_TUNING
-from ..modules.runtime import VirtualClock
+from ..modules.runtime import VirtualClock, format_ids
 from ..planner.maxflow import plan_two_stage
 from ..planner.placement_search import PlanCache
 from ..planner.plan import ReconfigurationPlan
-from ..planner.traffic_light import Deadlock, deadlock_in
 from ..policies.numpy_policy import DEFAULT_POLICY, load_policy
 from ..sim.cell_guard import CellGuard
 from ..sim.faults import FAULT_KINDS, ConnectorFault, DeadModule, Fault, FaultyCell, describe
@@ -58,6 +70,7 @@ from ..sim.reconfiguration_scenarios import (
 from ..sim.scaffold import MMCoord, Scaffold
 from ..sim.world import World
 from ..sim.world_authority import RoundAuthority, is_connected
+from .reconfiguration_processes import ProcessCrew
 from .run_id import run_id
 from .trace_runs import ReconfigurationTracer
 
@@ -92,6 +105,7 @@ class ReconfigureConfig:
     seed: int = 0
     policy: str = DEFAULT_POLICY
     sessions: int = 2  # zenoh: client sessions the Catoms are spread over
+    processes: int | None = None  # zenoh: OS processes hosting the Catoms (None: the Catoms in this process)
     max_rounds: int = 50_000
     stall_rounds: int = STALL_ROUNDS
     verify: bool = False  # check connectivity and collisions after every round (slow on large runs)
@@ -118,6 +132,11 @@ class ReconfigureConfig:
             raise ValueError(f"the fault round must be in 1..{self.max_rounds}, got {self.fault_round}")
         if self.sessions < 1:
             raise ValueError("sessions must be at least 1")
+        if self.processes is not None:
+            if self.transport != "zenoh" or self.processes < 1:
+                raise ValueError("processes go with the zenoh transport and must be at least 1")
+            if self.tuning != DEFAULT_TUNING or self.loss != NO_LOSS:
+                raise ValueError("Catoms in their own processes run with the default tuning and no loss")
         if not 0 < self.barrier_timeout <= 3600:
             raise ValueError("the barrier timeout must be in (0, 3600] seconds")
 
@@ -133,7 +152,7 @@ class Stall:
     """Why a run stopped early: the MM-level waiting cycle if there is one, and what every pending unit waits for."""
 
     round: int
-    deadlock: Deadlock | None
+    deadlock: str | None  # the MM-level waiting cycle, in words
     waiting: tuple[str, ...]
     livelock: bool = False  # Catoms kept moving, but none reached the cell it was sent to
 
@@ -142,7 +161,7 @@ class Stall:
             head = f"Catoms kept moving, none reaching its cell, for {LIVELOCK_ROUNDS} rounds (stopped at round {self.round})"
         else:
             head = f"no Catom moved for the last rounds (stopped at round {self.round})"
-        body = [str(self.deadlock)] if self.deadlock else []
+        body = [self.deadlock] if self.deadlock else []
         return "; ".join([head, *body, *self.waiting[:8]])
 
 
@@ -168,6 +187,8 @@ class ReconfigureResult:
     faults: list[str]
     policy_legs: int = 0
     fallbacks: int = 0
+    fallback_reasons: dict[str, int] = field(default_factory=dict)  # why the policy handed legs to A*
+    fallback_mms: dict[str, int] = field(default_factory=dict)  # ... and in which MM ("x,y,z")
     decisions: int = 0  # views the policy chose on
     forced: int = 0  # motions of policy legs with a single way on (no view asked, no policy needed)
     plans: dict[str, int] = field(default_factory=dict)  # placement searches: solved, cache hits
@@ -216,6 +237,8 @@ class ReconfigureResult:
             "fault_log": self.fault_log,
             "policy_legs": self.policy_legs,
             "policy_fallbacks": self.fallbacks,
+            "policy_fallback_reasons": self.fallback_reasons,
+            "policy_fallback_mms": self.fallback_mms,
             "policy_decisions": self.decisions,
             "policy_forced_motions": self.forced,
             "placement_searches": self.plans,
@@ -259,14 +282,6 @@ class FaultLog:
 
     def to_json(self) -> list[dict[str, Any]]:
         return [{"fault": describe(f), "appeared": self.appeared.get(f), "met": self.met.get(f)} for f in self.faults]
-
-
-@dataclass
-class WorldSensing:
-    """The occupancy A* planners read (the world itself, in memory); ``version`` counts rounds with motions."""
-
-    world: World
-    version: int = 0
 
 
 #: Draws with repeats allowed per fault asked for, before the rest is drawn without replacement.
@@ -410,6 +425,7 @@ class Reconfiguration:
         self.faults: list[Fault] = []
         self.catoms: list[ReconfigurationCatom] = []
         self.authority: RoundAuthority | None = None
+        self.processes: ProcessCrew | None = None  # with ``config.processes``: the Catom processes of the run
         self.world: World | None = None
         self.initial_world: World | None = None
 
@@ -439,26 +455,70 @@ class Reconfiguration:
         self.initial_world = world.copy()
         dead = frozenset(f.module for f in at_start if isinstance(f, DeadModule))
         setup = ReconfigurationSetup.of(plan, scaffold, dead, config.method, tuning=config.tuning)
-        delivery = self._delivery()
+        run = run_id()  # the same length on every transport, so byte counts agree
+        if config.processes is not None:
+            result = self._in_processes(run, world, setup, dead, began, progress, tracer)
+            if tracer is not None:
+                tracer.end(result.to_json())
+            return result
+        delivery: RoundDelivery = (
+            ZenohRounds(run, config.sessions, config.loss, config.barrier_timeout)
+            if config.transport == "zenoh"
+            else MemoryRounds(run, config.loss)
+        )
         try:
-            result = self._run(delivery, world, setup, began, progress, tracer)
+            authority = self.authority = RoundAuthority(
+                delivery.transport_for(WORLD_ID), world, CellGuard(), verify=config.verify
+            )
+            cache = PlanCache(setup.rule, setup.tuning.search)
+            clock = VirtualClock()
+            self.catoms = [
+                ReconfigurationCatom(delivery.transport_for(node), node, self.policy, clock, setup, cache)
+                for node in sorted(authority.live)
+            ]
+            result = self._run(LocalCrew(delivery, self.catoms, cache), authority, setup, began, progress, tracer)
         finally:
             delivery.close()
         if tracer is not None:
             tracer.end(result.to_json())
         return result
 
-    def _delivery(self) -> RoundDelivery:
-        run = run_id()  # the same length on both transports, so byte counts agree
+    def _in_processes(
+        self,
+        run: str,
+        world: World,
+        setup: ReconfigurationSetup,
+        dead: frozenset[int],
+        began: float,
+        progress: RoundProgress | None,
+        tracer: ReconfigurationTracer | None,
+    ) -> ReconfigureResult:
         config = self.config
-        if config.transport == "zenoh":
-            return ZenohRounds(run, config.sessions, config.loss, config.barrier_timeout)
-        return MemoryRounds(run, config.loss)
+        live = sorted(frozenset(world.ids) - dead)
+        assert config.processes is not None
+        crew = self.processes = ProcessCrew(run, live, config.processes)
+        try:
+            authority = self.authority = RoundAuthority(crew.transport, world, CellGuard(), verify=config.verify)
+            crew.spawn(self._host_args(dead))
+            return self._run(crew, authority, setup, began, progress, tracer)
+        finally:
+            crew.close()
+
+    def _host_args(self, dead: frozenset[int]) -> list[str]:
+        """What a Catom process is given to compute the same set-up: the shapes, the flow, the method, the policy."""
+        config = self.config
+        if config.scenario:
+            shapes = ["--scenario", config.scenario]
+        else:
+            shapes = ["--initial", str(config.initial), "--target", str(config.target)]
+        policy = config.policy if config.policy == DEFAULT_POLICY else str(Path(config.policy).resolve())
+        args = [*shapes, "--flow", config.flow, "--method", config.method, "--policy", policy]
+        return args + (["--dead", format_ids(sorted(dead))] if dead else [])
 
     def _run(
         self,
-        delivery: RoundDelivery,
-        world: World,
+        crew: Crew_,
+        authority: RoundAuthority,
         setup: ReconfigurationSetup,
         began: float,
         progress: RoundProgress | None,
@@ -466,23 +526,14 @@ class Reconfiguration:
     ) -> ReconfigureResult:
         scenario, plan, config, scaffold = self.scenario, self.plan, self.config, self.scaffold
         assert scenario is not None and plan is not None and scaffold is not None
-        authority = self.authority = RoundAuthority(delivery.transport_for(WORLD_ID), world, CellGuard(), verify=config.verify)
-        sensing = WorldSensing(world)
-        cache = PlanCache(setup.rule, setup.tuning.search)
-        clock = VirtualClock()
-        catoms = self.catoms = [
-            ReconfigurationCatom(delivery.transport_for(node), node, self.policy, clock, setup, sensing, cache)
-            for node in sorted(authority.live)
-        ]
+        world = authority.world
         if tracer is not None:
             tracer.begin(scenario.name, config.method, config.transport, world, setup, self.faults)
-        delivery.wait_ready()
-        for catom in catoms:
-            catom.startup()
-        delivery.deliver_world()
+        crew.start()
+        crew.deliver_world()
         authority.start()
-        leaders = [c.leader for c in catoms if c.leader is not None]
-        keeper = next(c.keeper for c in catoms if c.keeper is not None)
+        units = len(plan.moves)
+        keeper = crew.keeper  # the keeper's light, when it is hosted in this process
         replanned: list[int] = []  # the round of each re-plan
         stall: Stall | None = None
         quiet = 0
@@ -491,96 +542,139 @@ class Reconfiguration:
         log = FaultLog(self.faults, world)
         if config.fault_round is None:
             log.appear(0)
-        while not all(leader.finished for leader in leaders) and rounds < config.max_rounds:
+        while crew.finished < units and rounds < config.max_rounds:
             rounds += 1
             if rounds == config.fault_round:
                 for fault in self.faults:
                     authority.strike(fault)
                 log.appear(rounds)
-            delivery.deliver_modules()
-            for catom in catoms:
-                if catom.inbox or catom.busy:
-                    catom.on_round()
-            for _ in range(MESSAGE_HOPS):
-                if not delivery.deliver_modules():
-                    break
-                for catom in catoms:
-                    if catom.inbox:
-                        catom.on_round()
-            delivery.deliver_world()
-            replanned += [rounds] * (len(keeper.replans) - len(replanned))
-            if keeper.unreachable:
-                break  # an honest end: the keeper proved the target out of reach
+            for act in (False, True):  # first hear what the last round changed, then act on it
+                crew.wave(deliver=not act, busy=True, act=act)
+                for _ in range(MESSAGE_HOPS):
+                    if not crew.wave(deliver=True, busy=False, act=act):
+                        break
+            crew.deliver_world()
+            crew.bury(authority)
+            if keeper is not None:
+                replanned += [rounds] * (len(keeper.replans) - len(replanned))
+                if keeper.unreachable:
+                    break  # an honest end: the keeper proved the target out of reach
             moved = authority.end_round()
             log.meet(rounds, authority.tally.faulted)
             if tracer is not None:
-                finished = sum(leader.finished for leader in leaders)
-                tracer.round(rounds, moved, delivery.snapshot, authority.tally.denials, finished)
+                tracer.round(rounds, moved, crew.snapshot, authority.tally.denials, crew.finished)
             authority.tally.faulted.clear()
             if moved:
-                sensing.version += 1
                 quiet = 0
             else:
                 quiet += 1
             if quiet >= config.stall_rounds:
-                stall = self._stall(rounds - quiet)
+                stall = self._stall(crew, rounds - quiet)
                 break
-            ended = sum(c.arrivals for c in catoms)
+            ended = crew.arrivals
             if ended != arrivals:
                 arrivals, arrived_at = ended, rounds
             elif rounds - arrived_at >= LIVELOCK_ROUNDS:
-                stall = self._stall(rounds, livelock=True)
+                stall = self._stall(crew, rounds, livelock=True)
                 break
             if progress is not None and rounds % PROGRESS_EVERY == 0:
-                progress(rounds, sum(leader.finished for leader in leaders), len(leaders))
+                progress(rounds, crew.finished, units)
         else:
-            if not all(leader.finished for leader in leaders) and not keeper.unreachable:
-                stall = self._stall(rounds - quiet)
+            if crew.finished < units and not (keeper is not None and keeper.unreachable):
+                stall = self._stall(crew, rounds - quiet)
         time_steps = stall.round if stall else rounds
         tally = authority.tally
+        finished = crew.finished
+        tallies, counts, plans = crew.end()
         return ReconfigureResult(
             scenario=scenario.name,
             method=config.method,
             transport=config.transport,
             flow=config.flow,
             catoms=len(world),
-            units=len(plan.moves),
-            units_moved=sum(leader.finished for leader in leaders),
+            units=units,
+            units_moved=finished,
             target_reached=set(world.cells) == target_cells(scaffold, plan),
             connected=is_connected(world),
             collisions=tally.collisions,
             iterations=len(plan.iterations),
             time_steps=time_steps,
             motions=tally.motions,
-            messages=delivery.snapshot(),
+            messages=counts,
             denials=dict(tally.denials),
-            faults=[describe(f) for f in self.faults],
+            faults=[describe(f) for f in self.faults]
+            + [f"dead: {format_ids(crew.buried)} (their process ended)"] * bool(crew.buried),
+            policy_legs=tallies["policy_legs"],
+            fallbacks=tallies["fallbacks"],
+            fallback_reasons=dict(sorted(tallies["fallback_reasons"].items())),
+            fallback_mms=dict(sorted(tallies["fallback_mms"].items(), key=lambda kv: tuple(map(int, kv[0].split(","))))),
+            decisions=tallies["decisions"],
+            forced=tallies["forced"],
             fault_log=log.to_json(),
-            policy_legs=sum(c.policy_legs for c in catoms),
-            fallbacks=sum(c.fallbacks for c in catoms),
-            decisions=sum(c.decisions for c in catoms),
-            forced=sum(c.forced for c in catoms),
-            plans={"searched": cache.misses, "cached": cache.hits},
+            plans={"searched": plans[0], "cached": plans[1]},
             stall=stall,
-            target_reachable=not keeper.unreachable,
-            replans=[replan_json(r, at) for r, at in zip(keeper.replans, replanned, strict=True)],
+            target_reachable=not (keeper is not None and keeper.unreachable),
+            replans=[] if keeper is None else [replan_json(r, at) for r, at in zip(keeper.replans, replanned, strict=True)],
             wall_s=time.perf_counter() - began,
             loss=config.loss.module,
             world_loss=config.loss.world,
         )
 
-    def _stall(self, at: int, livelock: bool = False) -> Stall:
-        keeper = next((c.keeper for c in self.catoms if c.keeper is not None), None)
-        deadlock = deadlock_in(keeper.wait_links()) if keeper is not None else None
-        waiting = [w for c in self.catoms if c.leader is not None for w in c.leader.waiting()]
-        stuck = [
-            f"catom {c.node_id} (unit {c.unit}) at {c.cell} cannot reach {c.leg.goal}"
-            for c in self.catoms
-            if c.leg is not None
-        ]
-        blocked_by_light = [w for w in waiting if "waits for the light" in w]
-        under_way = [w for w in waiting if "waits for the light" not in w]
-        return Stall(at, deadlock, tuple(under_way + stuck + blocked_by_light), livelock)  # the cause first, then who waits
+    def _stall(self, crew: Crew_, at: int, livelock: bool = False) -> Stall:
+        told = crew.waiting()
+        causes = told["under_way"] + told["stuck"] + told["for_light"]  # the cause first, then who waits
+        return Stall(at, told["deadlock"], tuple(causes), livelock)
+
+
+class LocalCrew:
+    """The Catoms of a run in this process, on ``delivery`` (in memory, or on Zenoh sessions of this process)."""
+
+    def __init__(self, delivery: RoundDelivery, catoms: list[ReconfigurationCatom], cache: PlanCache) -> None:
+        self.delivery = delivery
+        self.crew = Crew(catoms)
+        self.cache = cache
+        self.buried: list[int] = []
+
+    def start(self) -> None:
+        self.delivery.wait_ready()
+        for catom in self.crew.catoms:
+            catom.startup()
+
+    def wave(self, deliver: bool, busy: bool, act: bool) -> int:
+        handed = self.delivery.deliver_modules() if deliver else 0
+        self.crew.wave(busy, act)
+        return handed
+
+    def deliver_world(self) -> int:
+        return self.delivery.deliver_world()
+
+    def bury(self, authority: RoundAuthority) -> list[int]:
+        return []  # Catoms in this process end with it
+
+    @property
+    def arrivals(self) -> int:
+        return self.crew.arrivals
+
+    @property
+    def finished(self) -> int:
+        return self.crew.finished
+
+    def waiting(self) -> dict[str, Any]:
+        return self.crew.waiting()
+
+    def end(self) -> tuple[dict[str, Any], CounterSnapshot, list[int]]:
+        return self.crew.tallies(), self.delivery.snapshot(), [self.cache.misses, self.cache.hits]
+
+    def snapshot(self) -> CounterSnapshot:
+        """The counts so far (a trace's per-round messages)."""
+        return self.delivery.snapshot()
+
+    @property
+    def keeper(self) -> LightKeeper | None:
+        return next((c.keeper for c in self.crew.catoms if c.keeper is not None), None)
+
+
+Crew_ = LocalCrew | ProcessCrew  # the Catoms of a run, wherever they run
 
 
 def run_reconfiguration(config: ReconfigureConfig) -> ReconfigureResult:

@@ -74,6 +74,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="zenoh only: client sessions the Catoms are spread over (default: 2)",
     )
     p.add_argument(
+        "--processes",
+        type=int_range(1, 1024),
+        metavar="N",
+        help="zenoh only: host the Catoms in N OS processes of their own (the world and the keeper's light stay here)",
+    )
+    p.add_argument(
         "--faults", type=fault_count, default=0, metavar="K", help="faults on the MMs --fault-where names (default: 0)"
     )
     p.add_argument("--kind", choices=FAULT_KINDS, default="connector", help="fault kind (default: connector)")
@@ -112,6 +118,16 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
         raise UsageError("--fault-round goes with --faults K")
     if args.sessions is not None and args.transport != "zenoh":
         raise UsageError("--sessions goes with --transport zenoh")
+    if args.processes is not None and args.transport != "zenoh":
+        raise UsageError("--processes goes with --transport zenoh")
+    if args.processes is not None and args.sessions is not None:
+        raise UsageError("--processes and --sessions do not go together (each process has one session)")
+    if args.processes is not None and (args.loss or args.world_loss):
+        raise UsageError("--processes goes without --loss and --world-loss")
+    if args.processes is not None and (args.fault_round is not None or args.trace is not None):
+        raise UsageError(
+            "--processes goes without --fault-round and --trace (not yet: their counts come from the Catoms' processes)"
+        )
     with as_usage_error():
         return ReconfigureConfig(
             scenario=args.scenario,
@@ -121,6 +137,7 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
             transport=args.transport,
             flow=args.flow,
             sessions=2 if args.sessions is None else args.sessions,
+            processes=args.processes,
             faults=args.faults,
             kind=args.kind,
             fault_where=args.fault_where,

@@ -25,11 +25,14 @@ per Catom (:mod:`.catom`, its event handlers):
   together under the Catom-level guard (no two movers in one cell or in each other's way, no
   moving pivot, the structure stays connected).
 
-Sensing: a Catom planning with A* (a leader, or a unit Catom on an ``astar`` leg) reads the current
-occupancy of the cells around its hop from the :class:`Sensing` it is given, as the A* baselines
-do; a follower (a Catom that set out behind another of its unit) also reads which of its
-unit-mates stand where, to keep its distance from those on their way, as a Catom giving way reads
-who stands next to it; faults it learns only from the world's denials. Messages are handled in
+Knowledge (:mod:`.knowledge`): no firmware object reads the world. A Catom knows the plan's
+initial shape, what its body tells it (its motions, who touches each of its connectors) and what
+counted messages tell it: a unit Catom reports each motion to its leader (``MotionReport``), the
+leader passes on to its Catoms on their way what they have not heard (``Positions``) and tells the
+light keeper where its Catoms went, and the keeper tells each unit where other units' Catoms went
+in and next to the MMs it holds (:mod:`.relay`).
+Leaders search placements, and Catoms plan their legs, on that knowledge; what it gets wrong the
+world's denials say, and faults it learns only from the world's denials. Messages are handled in
 batches (what reached a Catom at the start of a round, then each wave of answers within it),
 sorted by sender, so a run gives the same result whatever order a transport delivers a batch in.
 The design and the measurements behind each rule: docs/reconfiguration.md.
@@ -37,18 +40,21 @@ The design and the measurements behind each rule: docs/reconfiguration.md.
 
 from .catom import ReconfigurationCatom
 from .keeper import LightKeeper, Replan
+from .knowledge import STAYING, Knowledge
 from .leader import Action, ClosedLink, Hop, LightCall, Order, UnitLeader
 from .leg import Leg, LegWalker
-from .plan_setup import BOX, METHODS, ReconfigurationSetup, Sensing, Unit, box_cells, direction_name
+from .plan_setup import BOX, METHODS, ReconfigurationSetup, Unit, box_cells, direction_name
 from .step import Placement, Segment, Step, borrowed, placements
 from .tuning import ReconfigurationTuning
 
 __all__ = [
     "BOX",
+    "STAYING",
     "METHODS",
     "Action",
     "ClosedLink",
     "Hop",
+    "Knowledge",
     "Leg",
     "LegWalker",
     "LightCall",
@@ -60,7 +66,6 @@ __all__ = [
     "ReconfigurationTuning",
     "Replan",
     "Segment",
-    "Sensing",
     "Step",
     "Unit",
     "UnitLeader",

@@ -60,6 +60,8 @@ EXPECTED_KINDS = {
     "RegionGatherRequest",
     "HopBlocked",
     "LinkClosed",
+    "MotionReport",
+    "Positions",
 }
 
 
