@@ -21,6 +21,10 @@ import threading
 import time
 from collections.abc import Sequence
 from types import FrameType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ..messaging.admission import Credentials
 
 ORPHAN_CHECK_S = 0.2
 ORPHAN_GRACE_S = 2.0
@@ -60,6 +64,17 @@ def watch_parent() -> None:
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="watch-parent").start()
 
 
+def stdin_login(prog: str) -> Credentials | None:
+    """This process's login, which its launcher writes to its stdin; ``None`` (said on stderr) when there is none."""
+    from ..messaging.admission import read_credentials
+
+    try:
+        return read_credentials(sys.stdin.fileno())
+    except ValueError as error:
+        print(f"{prog}: stdin: {error} (the launcher passes this process's login)", file=sys.stderr)
+        return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     watch_parent()
     signal.signal(signal.SIGTERM, _exit_on_signal)
@@ -69,7 +84,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     from pathlib import Path
 
     from ..messaging import LossModel
-    from ..messaging.admission import read_credentials
     from ..messaging.zenoh_transport import DEFAULT_LEASE_MS
     from ..policies.numpy_policy import load_policy
     from .gather_navigator import (
@@ -113,10 +127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="also send the report to the launcher over Zenoh (a host of another machine)",
     )
     args = parser.parse_args(argv)
-    try:
-        credentials = read_credentials(sys.stdin.fileno())
-    except ValueError as error:
-        print(f"python -m catomnav.modules.host: stdin: {error} (the launcher passes this process's login)", file=sys.stderr)
+    credentials = stdin_login("python -m catomnav.modules.host")
+    if credentials is None:
         return EXIT_RUNTIME
     policy = load_policy(args.policy, "mm" if args.route else "direct")  # ``default`` is the shipped policy of the task
     settings = PilotSettings(

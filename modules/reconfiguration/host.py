@@ -28,7 +28,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from ..host import EXIT_RUNTIME, _exit_on_signal, watch_parent
+from ..host import EXIT_RUNTIME, _exit_on_signal, stdin_login, watch_parent
 
 BARRIER_TIMEOUT_S = 30.0  # a message this late is counted late and not waited for again
 
@@ -42,7 +42,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     import time
 
     from ...messaging import WORLD_ID, DropReason
-    from ...messaging.admission import read_credentials
     from ...messaging.zenoh_transport import DEFAULT_LEASE_MS, ZenohTransport
     from ...planner.maxflow import plan_two_stage
     from ...planner.placement_search import PlanCache
@@ -68,10 +67,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--startup-timeout", type=float, default=60.0)
     parser.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS)
     args = parser.parse_args(argv)
-    try:
-        credentials = read_credentials(sys.stdin.fileno())
-    except ValueError as error:
-        print(f"{parser.prog}: stdin: {error} (the launcher passes this process's login)", file=sys.stderr)
+    credentials = stdin_login(parser.prog)
+    if credentials is None:
         return EXIT_RUNTIME
     scenario = get_reconfiguration(args.scenario) if args.scenario else reconfiguration_from(args.initial, args.target)
     plan = plan_two_stage(scenario.initial, scenario.target, spread=args.flow == "spread")
