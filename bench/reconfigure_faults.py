@@ -2,9 +2,10 @@
 
 The bars: tower-to-row with the learned policy, 1-3 faults of each kind, seeds 0-2; ltoc1 with 2 dead
 modules and with 2 faulty cells (seed 0); ltoc with 3 faults appearing during the run, against the
-fault-free run. Each run prints its outcome (success, proven unreachable, stall or livelock), rounds,
-motions, messages and re-plans. Slow (ltoc four times, about 15 min on 2 cores beside other work): the
-runs go two at a time (``.venv/bin/python bench/run.py reconfigure_faults``).
+fault-free run. Each run prints its outcome (success, proven unreachable, unreachable with a unit
+stranded, stall or livelock), rounds, motions, messages and re-plans. Slow (ltoc four times, about
+15 min on 2 cores beside other work): the runs go two at a time (``.venv/bin/python bench/run.py
+reconfigure_faults``).
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ def outcome(result: dict[str, Any]) -> str:
     if result["success"]:
         return "success"
     if not result["target_reachable"]:
-        return "proven unreachable"
+        # proven: the faults alone close the target; else a stranded unit, that cannot back out, stands off it
+        return "proven unreachable" if result["replan_log"][-1]["proven"] else "unreachable: unit stranded"
     if result["stall"]:
         return "livelock" if "kept moving" in result["stall"] else "stall"
     return "failed"
@@ -50,6 +52,7 @@ def run(job: Job) -> dict[str, Any]:
     keep = ("success", "target_reachable", "time_steps", "motions", "units_moved", "units", "replans", "closed_links")
     found = {key: data[key] for key in keep}
     found.update(messages=data["messages"]["total"], faults=data["faults"], fault_log=data["fault_log"], stall=data["stall"])
+    found["replan_log"] = data["replan_log"]
     found["outcome"] = outcome(data)
     return found
 

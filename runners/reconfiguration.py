@@ -398,13 +398,18 @@ def _fault_choices(
 
 
 def replan_json(replan: Replan, at: int) -> dict[str, Any]:
-    """One re-plan as JSON: when, the closed MM links (from, to, why), the stranded units, the flow against the demand."""
+    """One re-plan as JSON: when, the closed MM links (from, to, why), the stranded units, the flows against the demand.
+
+    ``proven``: even with every undelivered unit back on its source (``free_flow``) the open links cannot deliver the target.
+    """
     return {
         "round": at,
         "closed_links": [{"from": list(a), "to": list(b), "reason": reason.name.lower()} for a, b, reason in replan.closed],
         "stranded_units": list(replan.stranded),
         "flow": replan.flow,
         "demand": replan.demand,
+        "free_flow": replan.free_flow,
+        "proven": replan.proven,
         "target_reachable": replan.reachable,
     }
 

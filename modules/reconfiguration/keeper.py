@@ -46,18 +46,28 @@ class Replan:
 
     ``stranded`` units stopped where their hop closed, their Catoms spread over the MMs they held:
     those MMs give no unit and let none through. ``flow`` is how many of the units the target still
-    needs (``demand``) the sources left can bring to it on what is open: a flow smaller than the
-    demand proves the target out of reach; so do stranded units (their Catoms stand off the target).
+    needs (``demand``) the sources left, and the units under way whose way on is open, can bring to
+    it on what is open: a flow smaller than the demand proves the target out of reach of this
+    firmware; so do stranded units (their Catoms stand off the target). ``free_flow`` is the same
+    flow were every undelivered unit back on its source, none stranded: smaller than the demand, it
+    proves the target out of reach of any unit-level plan on the open links (the faults alone close
+    it); at least the demand, the target is out of reach only because stranded units cannot back out.
     """
 
     closed: tuple[tuple[MMCoord, MMCoord, ClosedReason], ...]
     stranded: tuple[int, ...]
     flow: int
     demand: int
+    free_flow: int
 
     @property
     def reachable(self) -> bool:
         return not self.stranded and self.flow >= self.demand
+
+    @property
+    def proven(self) -> bool:
+        """The faults alone close the target: no flow of the undelivered units, all back on their sources, delivers it."""
+        return self.free_flow < self.demand
 
 
 class LightKeeper:
@@ -202,16 +212,45 @@ class LightKeeper:
 
         The sources of stranded units (partly dismantled) and the MMs they hold give no unit and let
         none through; every other source still standing gives its units (those under way included).
+        A unit under way whose source is gone delivers its target if its way on from the MMs it holds
+        crosses no closed link. The free flow puts every undelivered unit back on its source instead.
         """
         plan = self.setup.plan
-        spent = {m for u in self.stranded for m in self.coordinator.light.held_by(u)}
+        light = self.coordinator.light
+        spent = {m for u in self.stranded for m in light.held_by(u)}
         spent |= {plan.moves[u].source for u in self.stranded if plan.moves[u].source in self.structure}
         current = {m: m in self.filled for m in self.structure}
         target = plan.target
         demand = sum(t not in self.structure for t in target) + sum(f and t not in self.filled for t, f in target.items())
-        found = plan_two_stage(current, target, closed=set(self.closed), spent=spent)
-        closed = tuple((a, b, reason) for (a, b), reason in sorted(self.closed.items()))
-        return Replan(closed, tuple(sorted(self.stranded)), demand - len(found.unbuilt) - len(found.unfilled), demand)
+        closed = set(self.closed)
+        undelivered = [u for u in range(len(plan.moves)) if u not in self.done]
+        arriving = dict(current)  # ... with the targets of the units under way that will get there
+        for u in undelivered:
+            move = plan.moves[u]
+            if u not in self.stranded and move.source not in self.structure and self._open_ahead(u, closed):
+                arriving[move.target] = arriving.get(move.target, False) or move.kind is MoveKind.FILL
+        found = plan_two_stage(arriving, target, closed=closed, spent=spent)
+        back = dict(current)  # ... with every undelivered unit back on its source
+        for u in undelivered:
+            source = plan.moves[u].source
+            if source not in self.structure:
+                back[source] = source in back  # a second unit of the same source: it was filled
+        free = plan_two_stage(back, target, closed=closed)
+        links = tuple((a, b, reason) for (a, b), reason in sorted(self.closed.items()))
+        return Replan(
+            links,
+            tuple(sorted(self.stranded)),
+            demand - len(found.unbuilt) - len(found.unfilled),
+            demand,
+            demand - len(free.unbuilt) - len(free.unfilled),
+        )
+
+    def _open_ahead(self, unit: int, closed: set[tuple[MMCoord, MMCoord]]) -> bool:
+        """Unit ``unit``'s path on from the farthest MM it holds (its source if none) crosses no closed link."""
+        path = self.setup.plan.moves[unit].path
+        held = self.coordinator.light.held_by(unit)
+        here = max((path.index(m) for m in held if m in path), default=0)
+        return not any(link in closed for link in zip(path[here:], path[here + 1 :], strict=False))
 
     @property
     def unreachable(self) -> bool:

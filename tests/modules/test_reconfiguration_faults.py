@@ -42,6 +42,28 @@ def test_a_hop_closed_by_faults_ends_the_run_as_a_proven_unreachable_target_not_
     assert data["time_steps"] < 100  # it used to go round in circles for 766 rounds
 
 
+def test_a_closed_only_way_is_proven_out_of_reach_even_with_every_unit_back_on_its_source(closed_way):
+    replan = closed_way.replans[0]
+    assert replan["free_flow"] == 0 < replan["demand"] and replan["proven"]
+
+
+def test_a_stranded_unit_ends_the_run_unproven_when_the_faults_alone_leave_a_way():
+    # ltoc1, 2 dead modules: unit 0 stops at (2,0,0) -> (1,0,0); back on their sources the six units still get through
+    data = run_reconfiguration(ReconfigureConfig(scenario="ltoc1", faults=2, kind="module", seed=0)).to_json()
+    assert not data["target_reachable"] and data["stall"] is None
+    replan = data["replan_log"][-1]
+    assert replan["stranded_units"] == [0] and replan["flow"] < replan["demand"] == 6
+    assert replan["free_flow"] == replan["demand"] and not replan["proven"]
+
+
+def test_a_unit_under_way_on_an_open_way_counts_towards_the_flow_of_the_replan():
+    # ltoc1, 2 faulty cells: unit 5 stops at (1,0,3) -> (1,0,4) while unit 3, its source gone, is on an open way
+    data = run_reconfiguration(ReconfigureConfig(scenario="ltoc1", faults=2, kind="cell", seed=0)).to_json()
+    replan = data["replan_log"][-1]
+    assert replan["stranded_units"] == [5] and replan["demand"] == 2
+    assert replan["flow"] == 1 and replan["free_flow"] == 2 and not replan["proven"]
+
+
 def test_the_hop_is_closed_within_the_bound_after_a_catom_first_met_the_fault(closed_way):
     met = min(f["met"] for f in closed_way.fault_log if f["met"] is not None)
     closed_at = closed_way.replans[0]["round"]
