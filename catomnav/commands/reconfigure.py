@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from rich.progress import Progress, TextColumn
 
@@ -198,6 +199,12 @@ def picture_of(run_: Reconfiguration, tracer: ReconfigurationTracer | None) -> R
     )
 
 
+def _flows(replan: dict[str, Any]) -> str:
+    """A re-plan's flows against the demand, and whether the faults alone close the target."""
+    proof = "the faults close the target" if replan["proven"] else "a stranded unit stands off the target"
+    return f"{replan['flow']} / {replan['free_flow']} / {replan['demand']} ({proof})"
+
+
 def print_table(result: ReconfigureResult) -> None:
     data = result.to_json()
     messages = data["messages"]
@@ -220,6 +227,7 @@ def print_table(result: ReconfigureResult) -> None:
         ("connected", result.connected),
         ("target reachable", result.target_reachable),
         ("re-plans", len(result.replans)),
+        ("last re-plan: flow / free flow / demand", _flows(result.replans[-1]) if result.replans else None),
         ("closed MM links", ", ".join(f"{c['from']} -> {c['to']}" for c in data["closed_links"]) or "none"),
         ("denied motions", ", ".join(f"{k} {v}" for k, v in sorted(result.denials.items())) or "none"),
         ("faults", ", ".join(result.faults) or "none"),
