@@ -51,7 +51,7 @@ def run(job: Job) -> dict[str, Any]:
     data = run_reconfiguration(config).to_json()
     keep = ("success", "target_reachable", "time_steps", "motions", "units_moved", "units", "replans", "closed_links")
     found = {key: data[key] for key in keep}
-    found.update(messages=data["messages"]["total"], faults=data["faults"], fault_log=data["fault_log"], stall=data["stall"])
+    found.update(messages=data["messages"]["total"], drawn=data["faults"], fault_log=data["fault_log"], stall=data["stall"])
     found["replan_log"] = data["replan_log"]
     found["outcome"] = outcome(data)
     return found
