@@ -113,6 +113,13 @@ def test_a_target_faults_put_out_of_reach_exits_1_and_the_json_proves_it(capsys)
     assert data["replan_log"][0]["flow"] < data["replan_log"][0]["demand"]
 
 
+def test_the_table_shows_the_last_replans_flows_and_whether_the_faults_alone_close_the_target(capsys):
+    code, out, _ = run(capsys, "reconfigure", "--scenario", "tower-to-row", "--faults", "3", "--kind", "connector")
+    assert code == 1
+    row = next(line for line in out.splitlines() if "free flow" in line)
+    assert "0 / 0 / 2" in row and "the faults close the target" in row
+
+
 def test_the_json_always_says_target_reachable_and_replans(capsys):
     code, out, _ = run(capsys, "reconfigure", "--scenario", "move-one-step", "--json")
     data = json.loads(out)
