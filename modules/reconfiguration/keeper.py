@@ -47,11 +47,12 @@ class Replan:
     ``stranded`` units stopped where their hop closed, their Catoms spread over the MMs they held:
     those MMs give no unit and let none through. ``flow`` is how many of the units the target still
     needs (``demand``) the sources left, and the units under way whose way on is open, can bring to
-    it on what is open: a flow smaller than the demand proves the target out of reach of this
-    firmware; so do stranded units (their Catoms stand off the target). ``free_flow`` is the same
-    flow were every undelivered unit back on its source, none stranded: smaller than the demand, it
-    proves the target out of reach of any unit-level plan on the open links (the faults alone close
-    it); at least the demand, the target is out of reach only because stranded units cannot back out.
+    it on what is open: a flow smaller than the demand proves the target out of reach while the
+    stranded units stand where they are; so do stranded units alone (their Catoms stand off the
+    target). ``free_flow`` is the same flow were every undelivered unit back on its source, none
+    stranded: smaller than the demand, it proves the target out of reach of any unit-level plan on
+    the open links (the faults alone close it); at least the demand, the target is out of reach only
+    because stranded units cannot back out.
     """
 
     closed: tuple[tuple[MMCoord, MMCoord, ClosedReason], ...]
