@@ -76,13 +76,14 @@ def test_a_member_hears_only_its_own_mailboxes(closed: tuple[ZenohHub, Admission
         spy.stdin.write(admission.credentials("p0").to_line())
         spy.stdin.close()
         assert world_side.wait_alive({WORLD_ID}, WAIT_S)
+        assert spy.stdout is not None and json.loads(spy.stdout.readline()) == {"listening": True}
         for _ in range(20):  # for a second, while the spy listens on catomnav/**
             for node in (1, 2, 3):
                 world.send(RunControl(RunCommand.START, **world.envelope(node)))
             if spy.poll() is not None:
                 break
             time.sleep(0.05)
-        assert spy.stdout is not None and spy.wait(30) == 0
+        assert spy.wait(30) == 0
         heard = json.loads(spy.stdout.read())["heard"]
     assert heard and set(heard) == {data_key(run_id, 1, WORLD_ID)}  # node 1's mail only, however it asks
 

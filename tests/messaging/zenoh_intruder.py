@@ -4,7 +4,8 @@ usage: zenoh_intruder.py LOCATOR ACTION [KEY=HEX ... | KEY ...], the login (if a
 ``Credentials.to_line`` (an empty stdin: no login). Prints one JSON line:
 
 - ``open``: ``{"opened": bool}``;
-- ``spy``: subscribe to each KEY for a second: ``{"opened": true, "heard": [keys of what arrived]}``;
+- ``spy``: subscribe to each KEY, say ``{"listening": true}``, listen for a second, then
+  ``{"opened": true, "heard": [keys of what arrived]}``;
 - ``put``: put each payload on its key, then wait a moment: ``{"opened": true}``.
 """
 
@@ -35,6 +36,7 @@ def main(locator: str, action: str, args: list[str]) -> int:
     try:
         if action == "spy":
             subscribers = [session.declare_subscriber(key, lambda s: heard.append(str(s.key_expr))) for key in args]
+            print(json.dumps({"listening": True}), flush=True)  # the caller sends only from now on
             time.sleep(LISTEN_S)
             for subscriber in subscribers:
                 subscriber.undeclare()
