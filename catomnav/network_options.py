@@ -1,4 +1,5 @@
-"""The command-line options of a run whose Catom hosts may be on several machines (``launch``; see docs/security.md)."""
+"""The command-line options of a run whose Catom hosts may be on several machines (``launch``, ``reconfigure``; see
+docs/security.md)."""
 
 from __future__ import annotations
 
@@ -21,8 +22,8 @@ def endpoint(text: str) -> str:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-def add_network_arguments(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("several hosts (zenoh only; see docs/security.md)")
+def add_network_arguments(p: argparse.ArgumentParser, needs: str = "") -> None:
+    g = p.add_argument_group(f"several hosts (zenoh only{', ' + needs if needs else ''}; see docs/security.md)")
     g.add_argument("--listen", type=endpoint, action="append", metavar="ENDPOINT", help="where the run's hub listens, e.g."
                    " tcp/192.168.1.10:7447 (repeatable; default: tcp/127.0.0.1 on a free port)")  # fmt: skip
     g.add_argument("--connect", type=endpoint, action="append", metavar="ENDPOINT",

@@ -18,7 +18,8 @@ hub as a member that speaks for their nodes only (``with_relay``). The hub does 
 relay; the relay knows it by its Zenoh id (``upstream``). When the hub connects to the relay instead
 (``launch --connect``), it logs in to the relay (``upstream_login``), and knows the relay by the Zenoh
 id the launcher chose for it (the relay member's ``zid``). At its end such a process sends its report
-on its own ``report`` key, which only it (and its relay) may put.
+on its own ``report`` key, which only it (and its relay) may put; a reconfiguration process of another
+host also answers every step of the round clock there, and hears the steps on its own ``clock`` key.
 """
 
 from __future__ import annotations
@@ -52,6 +53,11 @@ def gone_key(run: str, node_id: int | str) -> str:
 def report_key(run: str, user: str) -> str:
     """Key expression of the report a Catom process of another host sends the launcher at its end (``"*"``: any)."""
     return f"{KEY_PREFIX}/{run}/report/{user}"
+
+
+def clock_key(run: str, user: str) -> str:
+    """Key expression of the round clock's steps the launcher sends a reconfiguration process of another host."""
+    return f"{KEY_PREFIX}/{run}/clock/{user}"
 
 
 def alive_key(run: str, node_id: int | str) -> str:
@@ -189,6 +195,8 @@ def _member_rules(run: str, user: str, own: list[str], reports: list[str]) -> li
         rule("seen", ["liveliness_token", "declare_liveliness_subscriber", "liveliness_query", "reply"], "egress", everyone),
         rule("report", ["put"], "ingress", [report_key(run, r) for r in reports]),
         rule("reported", ["declare_subscriber"], "egress", [report_key(run, r) for r in reports]),
+        rule("clock", ["declare_subscriber"], "ingress", [clock_key(run, r) for r in reports]),
+        rule("ticks", ["put"], "egress", [clock_key(run, r) for r in reports]),
     ]
 
 

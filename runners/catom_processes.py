@@ -76,7 +76,7 @@ def signals_deferred() -> Iterator[None]:
             signal.raise_signal(caught[0])
 
 
-def startup_budget(processes: int) -> float:
+def startup_budget(processes: int, catoms: int = 0) -> float:
     """Seconds allowed for ``processes`` Catom processes to come up (about 0.25 s of CPU each, on 2 cores)."""
     return 30.0 + 0.5 * processes
 
@@ -112,16 +112,22 @@ def reap(children: list[Child]) -> None:
 
 
 def start_host(
-    args: Sequence[str], credentials: Credentials, ids: list[int], workdir: Path, k: int, children: list[Child]
+    args: Sequence[str],
+    credentials: Credentials,
+    ids: list[int],
+    workdir: Path,
+    k: int,
+    children: list[Child],
+    module: str = "catomnav.modules.host",
 ) -> None:
-    """Start Catom process ``k`` (``python -m catomnav.modules.host ARGS``) and add it to ``children`` before any
-    Ctrl-C can stop this process; its login goes through its stdin, written once and closed. Its output goes
-    to files of ``workdir``; it dies with this process."""
+    """Start Catom process ``k`` (``python -m MODULE ARGS``, the navigation host by default) and add it to
+    ``children`` before any Ctrl-C can stop this process; its login goes through its stdin, written once and
+    closed. Its output goes to files of ``workdir``; it dies with this process."""
     from ..modules.host import PARENT_ENV
 
     out, err = workdir / f"{k}.out", workdir / f"{k}.err"
     env = os.environ | {PARENT_ENV: str(os.getpid())}
-    argv = [sys.executable, "-m", "catomnav.modules.host", *args]
+    argv = [sys.executable, "-m", module, *args]
     with out.open("wb") as stdout, err.open("wb") as stderr, signals_deferred():
         proc = subprocess.Popen(
             argv, bufsize=0, stdin=subprocess.PIPE, stdout=stdout, stderr=stderr, env=env, start_new_session=True

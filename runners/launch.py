@@ -50,16 +50,7 @@ from .catom_processes import EXIT_GRACE_S, STARTING_AT_ONCE, Child, lease_ms, re
 from .episode import Episode, draw_episode
 from .launch_config import LaunchConfig
 from .launch_result import LaunchResult
-from .remote_hosts import (
-    RELAY,
-    UPSTREAM_LOGIN,
-    HubNetwork,
-    JoinTicket,
-    RemoteReports,
-    local_locator,
-    remote_groups,
-    write_ticket,
-)
+from .remote_hosts import NAVIGATION_HOST, HubNetwork, RemoteReports, RunHub, local_locator, remote_groups
 from .run_id import run_id
 from .trace_runs import NavigationTracer
 
@@ -234,31 +225,19 @@ class Launcher:
         return split(live, min(processes, len(live)))
 
     def _run_zenoh(self, episode: Episode) -> tuple[CounterSnapshot, list[dict[str, Any]]]:
-        from ..messaging.admission import Admission, Credentials, fresh_zid
-        from ..messaging.zenoh_transport import ZenohHub, ZenohTransport
+        from ..messaging.zenoh_transport import ZenohTransport
 
         config, network = self.config, self.network
         groups = self.groups = self._groups(episode)
         live = sorted(m for ids in groups for m in ids)
         processes = len(groups)
         self.remote = remote_groups(groups, episode.scenario.mover, network.remote)
-        admission = Admission.for_groups(self.run_id, groups)
-        relay_zid, upstream = fresh_zid(), Credentials.fresh(UPSTREAM_LOGIN)
-        if self.remote:
-            admission = admission.with_relay(RELAY, [f"p{k}" for k in self.remote], relay_zid)
         with ExitStack() as stack:
             workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="catomnav-launch-")))
             self.status("opening the Zenoh hub")
-            hub = self.hub = stack.enter_context(
-                ZenohHub(
-                    list(network.listen),
-                    routers=network.connect,
-                    lease_ms=lease_ms(processes),
-                    admission=admission,
-                    login=upstream if self.remote else None,
-                    base_config=network.base_config,
-                )
-            )
+            run_hub = RunHub.open(self.run_id, groups, self.remote, network, lease_ms(processes))
+            hub = self.hub = stack.enter_context(run_hub.hub)
+            admission = run_hub.admission
             transport = stack.enter_context(ZenohTransport(self.run_id, hub=hub, loss=config.loss))
             authority = self._authority(transport, episode)
             assert sorted(authority.live) == live
@@ -269,7 +248,7 @@ class Launcher:
                 route = {"scenario": episode.scenario.name, "setup": self.route.to_json()}
                 (workdir / "route.json").write_text(json.dumps(route))
             stack.callback(reap, self.children)
-            incoming = self._invite(stack, hub, admission, groups, live, relay_zid, upstream) if self.remote else None
+            incoming = self._invite(stack, run_hub, groups, live) if self.remote else None
             began = time.perf_counter()
             self._start_up(transport, authority, local_locator(hub.locators), admission, groups, workdir)
             self.startup_s = time.perf_counter() - began
@@ -322,10 +301,11 @@ class Launcher:
                 raise LaunchError(
                     f"start-up timed out: {len(authority.ready)} of {len(live)} Catoms ready after {budget:.0f} s"
                 )
+            up = len(alive & authority.live)
             self.status(
                 f"starting Catom processes: {len(self.children)}/{len(groups) - len(self.remote)} started"
                 + (f" (and {len(self.remote)} of other hosts)" if self.remote else "")
-                + f", {len(alive & authority.live)}/{len(live)} Catoms up, {len(authority.ready)} ready"
+                + f", {up}/{len(live)} Catoms up, {len(authority.ready)} ready"
             )
 
     def _bury(self, transport: ZenohTransport, authority: WorldAuthority) -> None:
@@ -381,35 +361,16 @@ class Launcher:
             args += ["--route", str(workdir / "route.json")]
         start_host(args, credentials, ids, workdir, k, self.children)
 
-    def _invite(
-        self,
-        stack: ExitStack,
-        hub: ZenohHub,
-        admission: Admission,
-        groups: list[list[int]],
-        live: list[int],
-        relay_zid: str,
-        upstream: Credentials,
-    ) -> RemoteReports:
+    def _invite(self, stack: ExitStack, run_hub: RunHub, groups: list[list[int]], live: list[int]) -> RemoteReports:
         """Write the join file of the groups other hosts run (removed at the end) and listen for their reports."""
-        users = [f"p{k}" for k in self.remote]
-        budget = self._budget(len(groups))
-        ticket = JoinTicket(
-            run=self.run_id,
-            hub=tuple(hub.locators),
-            hub_zid=str(hub.session.info.zid()),
-            host_args=tuple(self._host_args(live, budget, lease_ms(len(groups)))),
-            groups=tuple((admission.credentials(u), tuple(groups[k])) for u, k in zip(users, self.remote, strict=True)),
-            relay=admission.credentials(RELAY),
-            relay_zid=relay_zid,
-            upstream=upstream,
-        )
-        incoming = RemoteReports(hub.session, self.run_id, users)
+        host_args = [*self._host_args(live, self._budget(len(groups)), lease_ms(len(groups))), "--send-report"]
+        incoming = RemoteReports(run_hub.hub.session, self.run_id, run_hub.users)
         stack.callback(incoming.close)
         assert self.network.join_file is not None
-        write_ticket(self.network.join_file, ticket)
-        stack.callback(Path(self.network.join_file).unlink, missing_ok=True)  # its passwords end with the run
-        self.status(f"waiting for {len(users)} Catom process(es) of other hosts: catomnav join {self.network.join_file}")
+        run_hub.invite(stack, groups, host_args, self.network.join_file, NAVIGATION_HOST)
+        self.status(
+            f"waiting for {len(run_hub.users)} Catom process(es) of other hosts: catomnav join {self.network.join_file}"
+        )
         return incoming
 
     def _collect(

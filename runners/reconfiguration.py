@@ -71,6 +71,7 @@ from ..sim.scaffold import MMCoord, Scaffold
 from ..sim.world import World
 from ..sim.world_authority import RoundAuthority, is_connected
 from .reconfiguration_processes import ProcessCrew
+from .remote_hosts import HubNetwork
 from .run_id import run_id
 from .trace_runs import ReconfigurationTracer
 
@@ -106,6 +107,7 @@ class ReconfigureConfig:
     policy: str = DEFAULT_POLICY
     sessions: int = 2  # zenoh: client sessions the Catoms are spread over
     processes: int | None = None  # zenoh: OS processes hosting the Catoms (None: the Catoms in this process)
+    network: HubNetwork | None = None  # with processes: where the hub listens, and the processes other hosts run
     max_rounds: int = 50_000
     stall_rounds: int = STALL_ROUNDS
     verify: bool = False  # check connectivity and collisions after every round (slow on large runs)
@@ -137,6 +139,10 @@ class ReconfigureConfig:
                 raise ValueError("processes go with the zenoh transport and must be at least 1")
             if self.tuning != DEFAULT_TUNING or self.loss != NO_LOSS:
                 raise ValueError("Catoms in their own processes run with the default tuning and no loss")
+        if self.network is not None and self.processes is None:
+            raise ValueError("--listen, --connect, --zenoh-config and --remote go with --processes N")
+        if self.network is not None and self.processes is not None and self.network.remote > self.processes:
+            raise ValueError(f"--remote {self.network.remote}: only {self.processes} Catom process(es) in the run")
         if not 0 < self.barrier_timeout <= 3600:
             raise ValueError("the barrier timeout must be in (0, 3600] seconds")
 
@@ -232,7 +238,7 @@ class ReconfigureResult:
             "transport": self.transport,
             "flow": self.flow,
             "connected": self.connected,
-            "denials": self.denials,
+            "denied": self.denials,
             "faults": self.faults,
             "fault_log": self.fault_log,
             "policy_legs": self.policy_legs,
@@ -496,7 +502,7 @@ class Reconfiguration:
         config = self.config
         live = sorted(frozenset(world.ids) - dead)
         assert config.processes is not None
-        crew = self.processes = ProcessCrew(run, live, config.processes)
+        crew = self.processes = ProcessCrew(run, live, config.processes, config.network)
         try:
             authority = self.authority = RoundAuthority(crew.transport, world, CellGuard(), verify=config.verify)
             crew.spawn(self._host_args(dead))

@@ -7,6 +7,9 @@ them, connected straight to the launcher's hub, or through a relay of that host
 (``catomnav relay run.join --listen tcp/127.0.0.1:7448``, a router that admits only them and logs
 in to the hub as the ``relay`` member, see ``messaging.admission``). Their reports come back over
 Zenoh (``report`` keys), so the launcher sums every process's counts as on one host.
+``catomnav reconfigure --transport zenoh --processes N`` does the same with ``--remote``: its joined
+processes hear the round clock on their ``clock`` keys and answer every step on their ``report`` keys
+(``RemoteClock``), where the launcher's own processes use their stdin and stdout.
 """
 
 from __future__ import annotations
@@ -33,7 +36,10 @@ if TYPE_CHECKING:
     from ..messaging.zenoh_transport import ZenohHub
 
 JOIN_FORMAT = "catomnav-join"
-JOIN_VERSION = 1
+JOIN_VERSION = 2
+NAVIGATION_HOST = "catomnav.modules.host"
+RECONFIGURATION_HOST = "catomnav.modules.reconfiguration.host"
+HOST_MODULES = (NAVIGATION_HOST, RECONFIGURATION_HOST)  # what a join file may ask this host to run
 JOIN_FILE_BYTES = 4 * MIB
 RELAY = "relay"  # the member a relay of the joining host logs in as
 UPSTREAM_LOGIN = "hub"  # the login the run's hub gives a relay it connects to
@@ -101,11 +107,12 @@ class JoinTicket:
     run: str
     hub: tuple[str, ...]  # the hub's locators
     hub_zid: str  # its Zenoh id (a relay knows the hub by it)
-    host_args: tuple[str, ...]  # flags of every ``python -m catomnav.modules.host`` but --connect and --ids
+    host_args: tuple[str, ...]  # flags of every ``python -m MODULE`` but --connect and --ids
     groups: tuple[tuple[Credentials, tuple[int, ...]], ...]
     relay: Credentials  # a relay's login to the hub
     relay_zid: str  # the Zenoh id a relay takes (the hub knows it by it when the hub connects to the relay)
     upstream: Credentials  # the hub's login to a relay it connects to (``launch --connect``)
+    module: str = NAVIGATION_HOST  # the Catom processes' program (``python -m MODULE``), one of ``HOST_MODULES``
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -119,6 +126,7 @@ class JoinTicket:
             "relay": {"user": self.relay.user, "password": self.relay.password},
             "relay_zid": self.relay_zid,
             "upstream": {"user": self.upstream.user, "password": self.upstream.password},
+            "module": self.module,
         }
 
     @classmethod
@@ -138,7 +146,10 @@ class JoinTicket:
                 relay=Credentials.from_line(json.dumps(data["relay"]).encode()),
                 relay_zid=str(data["relay_zid"]),
                 upstream=Credentials.from_line(json.dumps(data["upstream"]).encode()),
+                module=str(data["module"]),
             )
+            if ticket.module not in HOST_MODULES:
+                raise ValueError(f"module {ticket.module!r} is none of {', '.join(HOST_MODULES)}")
         except (KeyError, TypeError, ValueError) as error:
             raise InputFileError(f"{where}: not a join file ({error})") from None
         if not ticket.hub or not ticket.groups:
@@ -182,13 +193,13 @@ def read_ticket(path: str | os.PathLike[str]) -> JoinTicket:
     return JoinTicket.from_json(load_json(text, where, 4), where)
 
 
-class RemoteReports:
-    """The reports of the Catom processes of other hosts, heard on the hub's session (their ``report`` keys)."""
+class ReportInbox:
+    """What the Catom processes of other hosts send on their ``report`` keys, heard on the hub's session: one JSON
+    object per put (bounded; a malformed one is dropped)."""
 
     def __init__(self, session: zenoh.Session, run: str, users: Sequence[str]) -> None:
         from ..messaging.admission import report_key
 
-        self.users = set(users)
         self._inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self._subscribers = [
             session.declare_subscriber(
@@ -196,29 +207,115 @@ class RemoteReports:
             )
             for user in users
         ]
+
+    def get(self, timeout: float) -> tuple[str, dict[str, Any]] | None:
+        """The next object and its sender, waiting up to ``timeout`` seconds; ``None`` if none came (or a bad one)."""
+        try:
+            user, data = self._inbox.get(timeout=max(0.0, timeout))
+        except queue.Empty:
+            return None
+        try:
+            sent = json.loads(data) if len(data) <= REPORT_BYTES else None
+        except ValueError:
+            return None
+        return (user, sent) if isinstance(sent, dict) else None
+
+    def close(self) -> None:
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+
+
+class RemoteReports:
+    """The end-of-run reports of the Catom processes of other hosts (``launch --remote``)."""
+
+    def __init__(self, session: zenoh.Session, run: str, users: Sequence[str]) -> None:
+        self.users = set(users)
+        self._inbox = ReportInbox(session, run, users)
         self.reports: dict[str, dict[str, Any]] = {}
 
     def collect(self, timeout: float) -> None:
         """Take what arrived, waiting up to ``timeout`` seconds for one more report; a malformed one is ignored."""
-        try:
-            user, data = self._inbox.get(timeout=max(0.0, timeout))
-        except queue.Empty:
-            return
-        if len(data) <= REPORT_BYTES and user not in self.reports:
-            try:
-                report = json.loads(data)
-            except ValueError:
-                return
-            if isinstance(report, dict) and isinstance(report.get("counter"), dict):
-                self.reports[user] = report
+        got = self._inbox.get(timeout)
+        if got is not None and got[0] not in self.reports and isinstance(got[1].get("counter"), dict):
+            self.reports[got[0]] = got[1]
 
     @property
     def missing(self) -> set[str]:
         return self.users - set(self.reports)
 
     def close(self) -> None:
-        for subscriber in self._subscribers:
-            subscriber.undeclare()
+        self._inbox.close()
+
+
+class RemoteClock:
+    """The round clock of the reconfiguration processes of other hosts (``reconfigure --remote``): each step on the
+    process's ``clock`` key, each answer on its ``report`` key, in order (one publisher, one subscriber)."""
+
+    def __init__(self, session: zenoh.Session, run: str, users: Sequence[str]) -> None:
+        self.session, self.run = session, run
+        self.answers = ReportInbox(session, run, users)
+
+    def send(self, user: str, step: dict[str, Any]) -> None:
+        from ..messaging.admission import clock_key
+
+        self.session.put(clock_key(self.run, user), json.dumps(step).encode())
+
+    def close(self) -> None:
+        self.answers.close()
+
+
+@dataclass(frozen=True)
+class RunHub:
+    """A run's closed hub on the endpoints of a ``HubNetwork``, with the logins of the processes of other hosts."""
+
+    hub: ZenohHub
+    admission: Admission
+    remote: tuple[int, ...]  # the groups other hosts run
+    relay_zid: str
+    upstream: Credentials
+
+    @classmethod
+    def open(cls, run: str, groups: Sequence[Sequence[int]], remote: Sequence[int], network: HubNetwork, lease: int) -> RunHub:
+        """The hub of run ``run``: one member per group, and a relay member for the ``remote`` groups if any."""
+        from ..messaging.admission import fresh_zid
+        from ..messaging.zenoh_transport import ZenohHub
+
+        admission = Admission.for_groups(run, groups)
+        relay_zid, upstream = fresh_zid(), Credentials.fresh(UPSTREAM_LOGIN)
+        if remote:
+            admission = admission.with_relay(RELAY, [f"p{k}" for k in remote], relay_zid)
+        hub = ZenohHub(
+            list(network.listen),
+            routers=network.connect,
+            lease_ms=lease,
+            admission=admission,
+            login=upstream if remote else None,
+            base_config=network.base_config,
+        )
+        return cls(hub, admission, tuple(remote), relay_zid, upstream)
+
+    @property
+    def users(self) -> list[str]:
+        """The members of the other hosts' processes."""
+        return [f"p{k}" for k in self.remote]
+
+    def invite(
+        self, stack: ExitStack, groups: Sequence[Sequence[int]], host_args: Sequence[str], join_file: str, module: str
+    ) -> None:
+        """Write the join file of the remote groups, removed when ``stack`` closes (its passwords end with the run)."""
+        ticket = JoinTicket(
+            run=self.admission.run,
+            hub=tuple(self.hub.locators),
+            hub_zid=str(self.hub.session.info.zid()),
+            host_args=tuple(host_args),
+            groups=tuple((self.admission.credentials(f"p{k}"), tuple(groups[k])) for k in self.remote),
+            relay=self.admission.credentials(RELAY),
+            relay_zid=self.relay_zid,
+            upstream=self.upstream,
+            module=module,
+        )
+        write_ticket(join_file, ticket)
+        stack.callback(Path(join_file).unlink, missing_ok=True)
 
 
 def open_relay(ticket: JoinTicket, listen: Sequence[str], base_config: str | None = None) -> ZenohHub:
@@ -272,8 +369,8 @@ def join_run(
         workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="catomnav-join-")))
         stack.callback(reap, children)
         for k, (credentials, ids) in enumerate(ticket.groups):
-            args = ["--connect", where, "--ids", format_ids(ids), *ticket.host_args, "--send-report"]
-            start_host(args, credentials, list(ids), workdir, k, children)
+            args = ["--connect", where, "--ids", format_ids(ids), *ticket.host_args]
+            start_host(args, credentials, list(ids), workdir, k, children, ticket.module)
         status(f"{len(children)} Catom process(es) joined run {ticket.run} through {where}")
         wait_children(children, timeout=float("inf"))
         return [(int(child.proc.returncode), child.stderr_tail()) for child in children]

@@ -28,6 +28,7 @@ from ..console import progress as progress_bar
 from ..console import stdout as out_console
 from ..messaging import TRANSPORTS, LossModel
 from ..modules.reconfiguration import METHODS
+from ..network_options import add_network_arguments, network_of
 from ..policies.numpy_policy import PolicyFileError
 from ..render import ReconfigurationPicture, render_reconfiguration
 from ..runners.reconfiguration import FAULT_WHERE, FLOWS, Reconfiguration, ReconfigureConfig, ReconfigureResult
@@ -106,6 +107,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--render", type=output_file, metavar="out.png", help="also draw the initial and the final shape side by side"
     )
     add_trace_argument(p, "the run")
+    add_network_arguments(p, "with --processes N")
     p.set_defaults(run=run)
 
 
@@ -128,6 +130,9 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
         raise UsageError(
             "--processes goes without --fault-round and --trace (not yet: their counts come from the Catoms' processes)"
         )
+    network = network_of(args)
+    if network is not None and args.processes is None:
+        raise UsageError("--listen, --connect, --zenoh-config and --remote go with --processes N")
     with as_usage_error():
         return ReconfigureConfig(
             scenario=args.scenario,
@@ -138,6 +143,7 @@ def config_of(args: argparse.Namespace) -> ReconfigureConfig:
             flow=args.flow,
             sessions=2 if args.sessions is None else args.sessions,
             processes=args.processes,
+            network=network,
             faults=args.faults,
             kind=args.kind,
             fault_where=args.fault_where,
@@ -157,6 +163,8 @@ def run(args: argparse.Namespace) -> int:
     run_ = Reconfiguration(config_of(args))
     with as_usage_error(PolicyFileError, LayoutMismatchError):
         run_.prepare()
+    if run_.config.network is not None and run_.config.network.remote:
+        error_line("reconfigure", f"at start-up, on the other host(s): catomnav join {run_.config.network.join_file}", "note")
     columns = (*Progress.get_default_columns(), TextColumn("{task.fields[rounds]} rounds"))
     with progress_bar(*columns) as bar:
         task = bar.add_task("units moved", total=None, rounds=0)

@@ -20,17 +20,57 @@ stdout:
 
 Every answer carries ``received`` (messages taken in so far), ``sent`` (messages sent so far to
 each group of ``start``, then to the world), ``arrivals`` and ``finished`` (see ``Crew``).
+
+With ``--send-report`` (a host of another machine, started by ``catomnav join``: no pipe reaches the
+launcher) the steps come on the process's ``clock`` key and every answer goes to its ``report`` key
+(``ready`` again every second until the first step: the launcher may not hear the first one); the
+process ends when the world's liveliness goes away.
 """
 
 from __future__ import annotations
 
 import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from typing import TYPE_CHECKING, Any
 
 from ..host import EXIT_RUNTIME, _exit_on_signal, stdin_login, watch_parent
 
+if TYPE_CHECKING:
+    from ...messaging.zenoh_transport import ZenohTransport
+
 BARRIER_TIMEOUT_S = 30.0  # a message this late is counted late and not waited for again
+READY_AGAIN_S = 1.0  # over Zenoh: how often ``ready`` is said again until the first step comes
+
+
+def zenoh_steps(transport: ZenohTransport, user: str, ready: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    """The steps the launcher puts on ``user``'s clock key, in order, until the world goes away; ``ready`` is sent
+    on ``user``'s report key until the first comes."""
+    import json
+    import queue
+
+    from ...messaging import WORLD_ID
+    from ...messaging.admission import clock_key
+
+    inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+    subscriber = transport.session.declare_subscriber(
+        clock_key(transport.run, user), lambda sample: inbox.put(sample.payload.to_bytes())
+    )
+    started = False
+    try:
+        while True:
+            if not started:
+                transport.send_report(user, ready)
+            try:
+                data = inbox.get(timeout=READY_AGAIN_S)
+            except queue.Empty:
+                if WORLD_ID not in transport.alive():
+                    return
+                continue
+            started = True
+            yield json.loads(data)
+    finally:
+        subscriber.undeclare()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -66,6 +106,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--dead", default="", type=parse_ids, help="dead modules (faults of the run)")
     parser.add_argument("--startup-timeout", type=float, default=60.0)
     parser.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS)
+    parser.add_argument(
+        "--send-report",
+        action="store_true",
+        help="a host of another machine: hear the round clock on this process's clock key, answer on its report key",
+    )
     args = parser.parse_args(argv)
     credentials = stdin_login(parser.prog)
     if credentials is None:
@@ -85,14 +130,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         received = 0
         groups: list[list[int]] = []
 
-        def answer(**extra: object) -> None:
+        def state(**extra: object) -> dict[str, Any]:
             sent = [transport.counter.sent_to(g) for g in groups] + [transport.counter.sent_to((WORLD_ID,))]
-            state = {"received": received, "sent": sent, "arrivals": crew.arrivals, "finished": crew.finished}
-            print(json.dumps(state | extra), flush=True)
+            return {"received": received, "sent": sent, "arrivals": crew.arrivals, "finished": crew.finished} | extra
 
-        answer(ready=True)
-        for line in sys.stdin:
-            step = json.loads(line)
+        def answer(**extra: object) -> None:
+            if args.send_report:
+                transport.send_report(credentials.user, state(**extra))
+            else:
+                print(json.dumps(state(**extra)), flush=True)
+
+        if args.send_report:
+            steps: Iterator[dict[str, Any]] = zenoh_steps(transport, credentials.user, state(ready=True))
+        else:
+            answer(ready=True)
+            steps = (json.loads(line) for line in sys.stdin)
+        for step in steps:
             op = step["op"]
             if op == "start":
                 groups = step["groups"]

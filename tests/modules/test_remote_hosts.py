@@ -21,7 +21,14 @@ import zenoh
 from catomnav.cli import main
 from catomnav.messaging.admission import Admission, Credentials, data_key, report_key
 from catomnav.messaging.zenoh_transport import ZenohHub, client_config
-from catomnav.runners.remote_hosts import JoinTicket, join_run, open_relay, read_ticket, write_ticket
+from catomnav.runners.remote_hosts import (
+    RECONFIGURATION_HOST,
+    JoinTicket,
+    join_run,
+    open_relay,
+    read_ticket,
+    write_ticket,
+)
 from catomnav.sim.input_files import InputFileError
 
 LAUNCH = ["--scenario", "paper-3mm", "--processes", "4", "--seed", "3", "--json"]
@@ -149,3 +156,50 @@ def test_bad_network_options_exit_2_with_one_line(capsys, tmp_path, argv, messag
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "j").exists()
+
+
+RECONFIGURE = ["--scenario", "tower-to-row", "--transport", "zenoh", "--processes", "3", "--json"]
+
+
+def reconfiguration_counts(result: dict) -> tuple:
+    messages = result["messages"]
+    return result["success"], result["rounds"], result["motions"], messages["total"], messages["bytes"], messages["by_kind"]
+
+
+def test_a_reconfiguration_over_two_hosts_through_two_loopback_routers_counts_as_one_host(tmp_path, capsys):
+    assert main(["reconfigure", "--scenario", "tower-to-row", "--json"]) == 0
+    alone = json.loads(capsys.readouterr().out)
+    join_file = tmp_path / "run.join"
+    hub_port, relay_port = free_port(), free_port()
+    argv = [sys.executable, "-m", "catomnav", "reconfigure", *RECONFIGURE, "--listen", f"tcp/127.0.0.1:{hub_port}"]
+    argv += ["--remote", "2", "--join-file", str(join_file), "--join-timeout", "60"]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(join_file, proc)
+        ticket = read_ticket(join_file)
+        assert ticket.module == RECONFIGURATION_HOST and len(ticket.groups) == 2
+        with open_relay(ticket, [f"tcp/127.0.0.1:{relay_port}"]):  # host B's router, linked to host A's
+            ended = join_run(ticket, f"tcp/127.0.0.1:{relay_port}")
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert [code for code, _ in ended] == [0, 0], ended
+    assert proc.returncode == 0, err
+    split = json.loads(out)
+    assert reconfiguration_counts(split) == reconfiguration_counts(alone)
+    assert alone["success"] and split["messages"]["total"] > 0
+    assert "catomnav join" in err and not join_file.exists()
+
+
+def test_a_join_file_naming_another_program_is_refused(tmp_path):
+    full = Admission.for_groups("rtestjoin002", [[0], [1]]).with_relay("relay", ["p1"])
+    ticket = JoinTicket(
+        "rtestjoin002", ("tcp/127.0.0.1:7447",), "abc", (), ((full.credentials("p1"), (1,)),),
+        full.credentials("relay"), "ab" * 16, Credentials.fresh("hub"),
+    )  # fmt: skip
+    path = tmp_path / "run.join"
+    write_ticket(path, replace(ticket, module="os"))
+    with pytest.raises(InputFileError, match="module 'os' is none of"):
+        read_ticket(path)
