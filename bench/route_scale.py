@@ -44,7 +44,7 @@ def main() -> None:
             (
                 f"{r['catoms']} Catoms, {label}: messages / navigation (per motion)",
                 f"{r['mean_messages']:.0f} ({r['messages_per_motion'] or 0:.2f})",
-                f"success {r['success_rate']:.0%}, {r['mean_motions']} motions",
+                f"success {r['success_rate']:.0%}, {r['mean_length']} motions",
             )
         )
     rows.append(("wall s", f"{wall:.0f}", "report"))

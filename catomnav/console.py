@@ -235,9 +235,12 @@ def cell_key(cell: Sequence[int]) -> str:
     return "{},{},{}".format(*cell)
 
 
-def schema_id(command: str, version: int = 1) -> str:
+SCHEMA_VERSIONS = {"compare": 2, "reconfigure": 2}  # the others are at 1 (docs/results.md says what changed)
+
+
+def schema_id(command: str) -> str:
     """The ``schema`` value of a command's JSON: ``catomnav.<command>/<version>`` (docs/results.md)."""
-    return f"catomnav.{command}/{version}"
+    return f"catomnav.{command}/{SCHEMA_VERSIONS.get(command, 1)}"
 
 
 def print_json(data: Mapping[str, Any], *, schema: str) -> None:

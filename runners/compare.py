@@ -223,7 +223,7 @@ def summarise(
         "episodes": len(results),
         "unreachable": unreachable,
         "success_rate": _mean([float(r.success) for r in results]),
-        "mean_motions": _mean([r.motions for r in results if r.success]),
+        "mean_length": _mean([r.motions for r in results if r.success]),
         "mean_messages": _mean(m2m),
         "mean_bytes": _mean([r.messages["bytes_module_to_module"] for r in results]),
         "mean_rounds": None if None in rounds else _mean(rounds),  # type: ignore[arg-type]

@@ -233,7 +233,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
                 row_label(r),
                 f"{r['episodes']} (+{r['unreachable']})",
                 None if r["success_rate"] is None else f"{r['success_rate']:.1%}",
-                _cell(r["mean_motions"], 2),
+                _cell(r["mean_length"], 2),
                 _cell(r["mean_messages"]),
                 _cell(r["mean_bytes"], 0),
                 _cell(r["mean_rounds"]),

@@ -12,7 +12,7 @@ from catomnav.cli import main
 from catomnav.runners.compare import CompareConfig, compare_episodes
 from catomnav.sim.navigation_env import NavigationEnv
 
-ROW_KEYS = {"method", "faults", "success_rate", "mean_motions", "mean_messages", "mean_bytes", "mean_rounds"}
+ROW_KEYS = {"method", "faults", "success_rate", "mean_length", "mean_messages", "mean_bytes", "mean_rounds"}
 GATHERS = ("gather-astar", "local-repair")
 
 
@@ -34,7 +34,7 @@ def test_json_rows_per_method_and_fault_level_and_a_plot(capsys: pytest.CaptureF
     by = {(r["method"], r["faults"]): r for r in rows}
     assert by[("oracle", 0)]["mean_messages"] == 0 and by[("oracle", 0)]["success_rate"] == 1.0
     assert by[("gather-astar", 0)]["mean_messages"] == 70.0, "paper-3mm has 35 contact links: 2 messages each"
-    assert by[("gather-astar", 0)]["mean_motions"] == by[("oracle", 0)]["mean_motions"]
+    assert by[("gather-astar", 0)]["mean_length"] == by[("oracle", 0)]["mean_length"]
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

@@ -18,7 +18,7 @@ from catomnav.sim.output_files import write_csv
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "results.md"
 # Objects whose keys are data (kind names, reasons, agent names, file names, cells), not names of quantities.
-DATA_KEYED = {"by_kind", "dropped", "retries", "denied", "denials", "outcomes", "baselines", "configs", "config"}
+DATA_KEYED = {"by_kind", "dropped", "retries", "denied", "outcomes", "baselines", "configs", "config"}
 
 
 def sections() -> dict[str, set[str]]:
@@ -96,11 +96,25 @@ def outputs(tmp_path_factory) -> dict[str, list[dict]]:
 SECTIONS = {"evaluate-multi-agent": ("evaluate",), "train": ("train", "evaluate"), "train-checkpoint": ("train",)}
 
 
-def test_every_json_starts_with_its_schema(outputs):
+def test_every_json_starts_with_its_schema_at_the_version_docs_results_names(outputs):
+    schema_section = next(line for line in DOCS.read_text().split("\n\n") if "`catomnav.launch/" in line)
     for command, documents in outputs.items():
+        version = re.search(rf"`catomnav\.{command}/(\d+)`", schema_section)
+        assert version is not None, f"docs/results.md names no schema version of {command}"
         for data in documents:
             assert next(iter(data)) == "schema", command
-            assert data["schema"] == f"catomnav.{command}/1"
+            assert data["schema"] == f"catomnav.{command}/{version.group(1)}"
+
+
+# One quantity, one name: the names retired for another (docs/results.md), printed by no command any more.
+RETIRED = {"denials": "denied", "mean_motions": "mean_length"}
+
+
+def test_no_command_prints_a_retired_name_of_a_quantity(outputs):
+    printed = {command: set().union(*(keys(d) for d in documents)) for command, documents in outputs.items()}
+    assert {c: sorted(names & set(RETIRED)) for c, names in printed.items() if names & set(RETIRED)} == {}
+    assert "denied" in printed["launch"] and "denied" in printed["reconfigure"]
+    assert "mean_length" in printed["compare"] and "mean_length" in printed["evaluate"]
 
 
 def test_every_key_a_command_prints_is_documented_in_docs_results(outputs):
