@@ -7,6 +7,7 @@ machine: compare ratios measured in one run, not absolute times across runs.
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
 from pathlib import Path
@@ -28,7 +29,14 @@ BENCHMARKS = [
 ]
 
 
-def main(names: list[str]) -> int:
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="bench/run.py",
+        description=__doc__.split("\n\n")[1].replace("\n", " "),
+        epilog=f"benchmarks: {', '.join(BENCHMARKS)}",
+    )
+    parser.add_argument("names", nargs="*", metavar="NAME", help="benchmarks to run (default: all)")
+    names = parser.parse_args(argv).names
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:
         print(f"unknown benchmark(s) {', '.join(unknown)}; known: {', '.join(BENCHMARKS)}", file=sys.stderr)

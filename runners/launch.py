@@ -67,11 +67,13 @@ class LaunchError(RuntimeError):
 
 Status = Callable[[str], None]
 Event = Callable[[str, "Launcher"], None]
+Tick = Callable[..., None]  # (phase, done, total, **counts): how far a phase of the run is
 
 
 class Launcher:
     """Runs ``config`` once. ``status`` gets one-line progress; ``on_event`` gets ``spawned``, ``ready``,
-    ``motion`` and ``finished`` with this launcher (tests use it to act mid-run). Pass ``episode`` to
+    ``motion`` and ``finished`` with this launcher (tests use it to act mid-run); ``tick`` gets how far start-up
+    (``Catoms ready`` of the live ones) and the run (``motion attempts`` of the limit) are. Pass ``episode`` to
     run that episode instead of drawing one, ``policy`` to use a policy already loaded. Over Zenoh
     every run has its own hub (``hub``, while it runs), closed to all but this run's Catom processes; ``tracer``
     writes the run's trace (one step per motion attempt the world judges)."""
@@ -86,8 +88,10 @@ class Launcher:
         policy: NumpyPolicy | None = None,
         tracer: NavigationTracer | None = None,
         network: HubNetwork | None = None,
+        tick: Tick | None = None,
     ) -> None:
         self.config = config
+        self.tick = tick or (lambda phase, done, total, **counts: None)
         self.tracer = tracer
         self.network = network or HubNetwork()
         self.groups: list[list[int]] = []  # over Zenoh: the Catoms of each Catom process
@@ -302,6 +306,7 @@ class Launcher:
                     f"start-up timed out: {len(authority.ready)} of {len(live)} Catoms ready after {budget:.0f} s"
                 )
             up = len(alive & authority.live)
+            self.tick("Catoms ready", len(authority.ready), len(live), up=up, processes=len(self.children))
             self.status(
                 f"starting Catom processes: {len(self.children)}/{len(groups) - len(self.remote)} started"
                 + (f" (and {len(self.remote)} of other hosts)" if self.remote else "")
@@ -432,9 +437,12 @@ class Launcher:
             if authority.tally.motions != motions:
                 motions = authority.tally.motions
                 self.on_event("motion", self)
+            self.tick("motion attempts", authority.tally.requests, self.config.max_steps, motions=motions)
             self.status(f"running: {motions} motions, {authority.tally.requests} attempts")
             if time.perf_counter() > deadline:
                 raise LaunchError(f"the run timed out after {self.config.timeout:.0f} s ({motions} motions)")
+        attempts = authority.tally.requests
+        self.tick("motion attempts", attempts, attempts, motions=authority.tally.motions)  # the run is over: all done
 
     def _mover_process_ended(self, authority: WorldAuthority) -> bool:
         """The mover's process exited before its STOP arrived (even if its departure was never heard)."""

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from rich.console import Console
 from rich.progress import Progress, ProgressColumn, Task
+from rich.text import Text
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,18 @@ def _duration(seconds: float) -> str:
     return f"{whole // 3600}:{whole // 60 % 60:02d}:{whole % 60:02d}"
 
 
+def _fields(task: Task) -> list[str]:
+    return [f"{key} {value:,}" if isinstance(value, int) else f"{key} {value}" for key, value in task.fields.items()]
+
+
+class FieldsColumn(ProgressColumn):
+    """A bar's column of the task's fields as in a progress line (``up 12, processes 4``): for tasks whose fields
+    change from one phase to the next."""
+
+    def render(self, task: Task) -> Text:
+        return Text(", ".join(_fields(task)))
+
+
 def progress_line(task: Task) -> str:
     """One task's state for a log: done/total (share), its fields, elapsed time and an estimate of the rest."""
     parts = [task.description]
@@ -40,7 +53,7 @@ def progress_line(task: Task) -> str:
         parts[0] += f" {task.completed:,.0f}/{task.total:,.0f} ({task.completed / task.total:.0%})"
     elif task.completed:
         parts[0] += f" {task.completed:,.0f}"
-    parts += [f"{key} {value:,}" if isinstance(value, int) else f"{key} {value}" for key, value in task.fields.items()]
+    parts += _fields(task)
     elapsed = task.elapsed or 0.0
     parts.append(f"elapsed {_duration(elapsed)}")
     if task.total and 0 < task.completed < task.total:

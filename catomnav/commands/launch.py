@@ -7,6 +7,8 @@ import signal
 import threading
 from types import FrameType
 
+from rich.progress import Progress
+
 from ..console import (
     EXIT_FAILED,
     EXIT_OK,
@@ -27,7 +29,7 @@ from ..console import (
     seed,
     table,
 )
-from ..console import stderr as err_console
+from ..console import progress as progress_bar
 from ..console import stdout as out_console
 from ..messaging import TRANSPORTS, LossModel
 from ..modules.gather_navigator import METHODS, PilotSettings
@@ -37,6 +39,7 @@ from ..policies.numpy_policy import PolicyFileError
 from ..runners.launch import Launcher, LaunchError
 from ..runners.launch_config import LaunchConfig
 from ..runners.launch_result import LaunchResult
+from ..runners.progress import FieldsColumn
 from ..runners.trace_runs import NavigationTracer
 from ..sim.observation import LayoutMismatchError
 from ..trace_option import add_trace_argument, trace_writer
@@ -133,9 +136,22 @@ def run(args: argparse.Namespace) -> int:
         launcher.prepare()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
+    if launcher.network.remote:
+        error_line("launch", f"at start-up, on the other host(s): catomnav join {launcher.network.join_file}", "note")
+    columns = (*Progress.get_default_columns(), FieldsColumn())
     try:
-        with err_console.status("launching") as status, trace_writer(args.trace) as writer:
-            launcher.status = status.update
+        with progress_bar(*columns) as bar, trace_writer(args.trace) as writer:
+            task = bar.add_task("launching", total=None)
+            phase = [""]
+
+            def tick(what: str, done: int, total: int, **counts: int) -> None:
+                if what != phase[0]:  # a new phase: its own elapsed time and estimate
+                    phase[0] = what
+                    bar.reset(task, description=what, total=total, completed=done, **counts)
+                else:
+                    bar.update(task, total=total, completed=done, **counts)
+
+            launcher.tick = tick
             launcher.tracer = None if writer is None else NavigationTracer(writer, "launch")
             result = launcher.run()
     except LaunchError as error:

@@ -200,3 +200,15 @@ def test_training_prints_step_progress_lines_when_stderr_is_captured(tmp_path, c
 def test_a_bad_progress_interval_is_refused(capsys):
     assert main(["--progress-every", "0", "astar"]) == 2
     assert "--progress-every" in capsys.readouterr().err
+
+
+def test_launch_prints_start_up_then_run_progress_lines_into_a_pipe():
+    argv = ["--progress-every", "0.05", "launch", "--scenario", "paper-3mm", "--processes", "4", "--json"]
+    out = subprocess.run([sys.executable, "-m", "catomnav", *argv], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    lines = [line for line in out.stderr.splitlines() if line.startswith("catomnav: progress: ")]
+    ready = r"catomnav: progress: Catoms ready \d+/30 \(\d+%\), up \d+, processes [1-4], elapsed \d:\d\d:\d\d"
+    assert any(re.match(ready, line) for line in lines), out.stderr
+    result = json.loads(out.stdout)  # stdout keeps the JSON alone
+    attempts, motions = result["steps"], result["motions"]
+    assert lines[-1].startswith(f"catomnav: progress: motion attempts {attempts}/{attempts} (100%), motions {motions}")
