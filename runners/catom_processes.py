@@ -23,6 +23,8 @@ if TYPE_CHECKING:
     from ..messaging.admission import Credentials
 
 STARTING_AT_ONCE = 8  # Catom processes coming up at the same time
+STARTUP_S_PER_CATOM_SQUARED = 6.5e-5  # start-up seconds per (Catoms per process) x Catoms, see ``startup_budget``
+LEASE_MS_PER_CATOM = 2  # a process busy with many Catoms answers keep-alives late: its lease grows, see ``lease_ms``
 EXIT_GRACE_S = 5.0  # after SHUTDOWN or SIGTERM, before SIGKILL
 
 
@@ -77,19 +79,26 @@ def signals_deferred() -> Iterator[None]:
 
 
 def startup_budget(processes: int, catoms: int = 0) -> float:
-    """Seconds allowed for ``processes`` Catom processes to come up (about 0.25 s of CPU each, on 2 cores)."""
-    return 30.0 + 0.5 * processes
+    """Seconds allowed for ``processes`` Catom processes hosting ``catoms`` Catoms to come up, on 2 cores.
+
+    About 0.25 s of CPU per process, and the Catoms' declarations (a mailbox and a liveliness token
+    each): a Zenoh session's declarations cost more the more it already has (200 in 1.0 s, 1,280 in
+    21 s on one session), so this grows with the square of the Catoms per process; 5,121 Catoms in 4
+    processes came up in 218 s on a loaded machine, and are given 458 s.
+    """
+    return 30.0 + 0.5 * processes + STARTUP_S_PER_CATOM_SQUARED * catoms * catoms / max(processes, 1)
 
 
-def lease_ms(processes: int) -> int:
-    """Zenoh lease of the sessions: 2 s, longer when many processes share the CPU.
+def lease_ms(processes: int, catoms: int = 0) -> int:
+    """Zenoh lease of the sessions: 2 s, longer when many processes share the CPU or a run has many Catoms.
 
     A hung session is declared gone after its lease (a killed one at once, its socket closes). Many
-    busy processes on two cores can delay keep-alives beyond 2 s, which would look like a hang.
+    busy processes on two cores, or a process whose thousand Catoms all say Hello at once, can delay
+    keep-alives beyond 2 s, which would look like a hang.
     """
     from ..messaging.zenoh_transport import DEFAULT_LEASE_MS  # Zenoh is loaded only when it is used
 
-    return max(DEFAULT_LEASE_MS, 40 * processes)
+    return max(DEFAULT_LEASE_MS, 40 * processes, LEASE_MS_PER_CATOM * catoms)
 
 
 def reap(children: list[Child]) -> None:

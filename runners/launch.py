@@ -239,7 +239,7 @@ class Launcher:
         with ExitStack() as stack:
             workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="catomnav-launch-")))
             self.status("opening the Zenoh hub")
-            run_hub = RunHub.open(self.run_id, groups, self.remote, network, lease_ms(processes))
+            run_hub = RunHub.open(self.run_id, groups, self.remote, network, lease_ms(processes, len(live)))
             hub = self.hub = stack.enter_context(run_hub.hub)
             admission = run_hub.admission
             transport = stack.enter_context(ZenohTransport(self.run_id, hub=hub, loss=config.loss))
@@ -285,7 +285,7 @@ class Launcher:
         """
         began = time.perf_counter()
         budget = self._budget(len(groups))
-        lease = lease_ms(len(groups))
+        lease = lease_ms(len(groups), len(authority.live))
         waiting = [(k, ids) for k, ids in enumerate(groups) if k not in self.remote]
         live = sorted(authority.live)
         while not authority.live <= authority.ready:
@@ -329,7 +329,8 @@ class Launcher:
 
     def _budget(self, groups: int) -> float:
         """Seconds allowed for the Catom processes to come up (those of other hosts get the join time-out more)."""
-        return startup_budget(groups) + (self.network.join_timeout if self.remote else 0.0)
+        catoms = sum(map(len, self.groups))
+        return startup_budget(groups, catoms) + (self.network.join_timeout if self.remote else 0.0)
 
     def _host_args(self, live: list[int], startup_timeout: float, lease: int) -> list[str]:
         """The flags of every Catom process of the run but ``--connect`` and ``--ids``."""
@@ -368,7 +369,7 @@ class Launcher:
 
     def _invite(self, stack: ExitStack, run_hub: RunHub, groups: list[list[int]], live: list[int]) -> RemoteReports:
         """Write the join file of the groups other hosts run (removed at the end) and listen for their reports."""
-        host_args = [*self._host_args(live, self._budget(len(groups)), lease_ms(len(groups))), "--send-report"]
+        host_args = [*self._host_args(live, self._budget(len(groups)), lease_ms(len(groups), len(live))), "--send-report"]
         incoming = RemoteReports(run_hub.hub.session, self.run_id, run_hub.users)
         stack.callback(incoming.close)
         assert self.network.join_file is not None

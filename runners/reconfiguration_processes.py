@@ -52,7 +52,7 @@ class ProcessCrew:
         if self.network.remote > len(self.groups):
             raise ValueError(f"--remote {self.network.remote}: only {len(self.groups)} Catom process(es) in the run")
         self.remote = remote_groups(self.groups, WORLD_ID, self.network.remote)
-        lease = lease_ms(len(self.groups))
+        lease = lease_ms(len(self.groups), len(catoms))
         self._stack = ExitStack()
         self.run_hub = RunHub.open(run, self.groups, self.remote, self.network, lease)
         self.hub = self._stack.enter_context(self.run_hub.hub)
