@@ -24,7 +24,8 @@ each group of ``start``, then to the world), ``arrivals`` and ``finished`` (see 
 With ``--send-report`` (a host of another machine, started by ``catomnav join``: no pipe reaches the
 launcher) the steps come on the process's ``clock`` key and every answer goes to its ``report`` key
 (``ready`` again every second until the first step: the launcher may not hear the first one); the
-process ends when the world's liveliness goes away.
+process ends when the world's liveliness goes away (after ``end``: once it has, so the last answer
+has reached the launcher).
 """
 
 from __future__ import annotations
@@ -170,6 +171,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 answer(waiting=crew.waiting())
             elif op == "end":
                 answer(tallies=crew.tallies(), counts=transport.counter.snapshot(), plans=[cache.misses, cache.hits])
+                if args.send_report:  # the session stays open until the launcher has it: the world goes then
+                    transport.wait_gone(WORLD_ID, args.startup_timeout)
                 return 0
         return EXIT_RUNTIME  # the launcher went away
     finally:
