@@ -203,3 +203,18 @@ def test_a_join_file_naming_another_program_is_refused(tmp_path):
     write_ticket(path, replace(ticket, module="os"))
     with pytest.raises(InputFileError, match="module 'os' is none of"):
         read_ticket(path)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--listen", "tcp/127.0.0.1:7447"], "go with --transport zenoh"),
+        (["--transport", "zenoh", "--listen", "tcp/127.0.0.1:7447"], "go with --processes N"),
+        (["--transport", "zenoh", "--processes", "2", "--remote", "3", "--join-file", "{tmp}/j"], "only 2 Catom process(es)"),
+    ],
+)
+def test_bad_network_options_of_reconfigure_exit_2_with_one_line(capsys, tmp_path, argv, message):
+    code = main(["reconfigure", "--scenario", "move-one-step", *(a.format(tmp=tmp_path) for a in argv)])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "j").exists()
