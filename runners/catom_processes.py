@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from ..messaging.admission import Credentials
 
 STARTING_AT_ONCE = 8  # Catom processes coming up at the same time
-STARTUP_S_PER_CATOM_SQUARED = 6.5e-5  # start-up seconds per (Catoms per process) x Catoms, see ``startup_budget``
+STARTUP_S_PER_CATOM_SQUARED = 2e-4  # start-up seconds per (Catoms per process) x Catoms, see ``startup_budget``
 LEASE_MS_PER_CATOM = 2  # a process busy with many Catoms answers keep-alives late: its lease grows, see ``lease_ms``
 EXIT_GRACE_S = 5.0  # after SHUTDOWN or SIGTERM, before SIGKILL
 
@@ -83,8 +83,9 @@ def startup_budget(processes: int, catoms: int = 0) -> float:
 
     About 0.25 s of CPU per process, and the Catoms' declarations (a mailbox and a liveliness token
     each): a Zenoh session's declarations cost more the more it already has (200 in 1.0 s, 1,280 in
-    21 s on one session), so this grows with the square of the Catoms per process; 5,121 Catoms in 4
-    processes came up in 218 s on a loaded machine, and are given 458 s.
+    21 s on one session), so this grows with the square of the Catoms per process. 5,121 Catoms in 4
+    processes came up in 218 s at a load of 3, and 3,606 of them in 458 s at a load of 22: they are
+    given 1,343 s (about 6 times the first).
     """
     return 30.0 + 0.5 * processes + STARTUP_S_PER_CATOM_SQUARED * catoms * catoms / max(processes, 1)
 
