@@ -34,7 +34,7 @@ from ..modules.host import PARENT_ENV
 from ..modules.runtime import format_ids
 from ..sim.faults import DeadModule
 from ..sim.world_authority import RoundAuthority
-from .catom_processes import Child, lease_ms, reap, signals_deferred, split, startup_budget
+from .catom_processes import EXIT_GRACE_S, Child, lease_ms, reap, signals_deferred, split, startup_budget
 from .remote_hosts import RECONFIGURATION_HOST, HubNetwork, RemoteClock, RunHub, local_locator, remote_groups
 
 POLL_S = 0.05  # how long the launcher waits for a remote answer before it looks whether that process is still there
@@ -287,4 +287,16 @@ class ProcessCrew:
                         into[name] = into.get(name, 0) + n
                 else:
                     tallies[key] = tallies.get(key, 0) + value
+        self._part()
         return tallies, counts.snapshot(), plans
+
+    def _part(self) -> None:
+        """Tell the processes of other hosts that their last answer arrived, and wait (``EXIT_GRACE_S`` at most) until
+        their Catoms are gone, so that the hub closes after them."""
+        if self.clock is None:
+            return
+        for k in self.remote:
+            self.clock.send(f"p{k}", {"op": "bye"})
+        deadline = time.monotonic() + EXIT_GRACE_S
+        while not all(self._gone(k) for k in self.remote) and time.monotonic() < deadline:
+            time.sleep(POLL_S)

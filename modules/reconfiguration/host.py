@@ -16,7 +16,8 @@ stdout:
   sent during a wave can come in early);
 * ``{"op": "wave", "busy": b, "act": a}``: let the Catoms that got messages (with ``busy``, also
   those with something under way) handle them, acting if ``act`` (``Crew.wave``);
-* ``{"op": "stall"}``: who waits for whom; ``{"op": "end"}``: the tallies and the message counts, then exit.
+* ``{"op": "stall"}``: who waits for whom; ``{"op": "end"}``: the tallies and the message counts, then exit
+  (over Zenoh: at the next step, ``{"op": "bye"}``, once the launcher has the answer).
 
 Every answer carries ``received`` (messages taken in so far), ``sent`` (messages sent so far to
 each group of ``start``, then to the world), ``arrivals`` and ``finished`` (see ``Crew``).
@@ -24,8 +25,7 @@ each group of ``start``, then to the world), ``arrivals`` and ``finished`` (see 
 With ``--send-report`` (a host of another machine, started by ``catomnav join``: no pipe reaches the
 launcher) the steps come on the process's ``clock`` key and every answer goes to its ``report`` key
 (``ready`` again every second until the first step: the launcher may not hear the first one); the
-process ends when the world's liveliness goes away (after ``end``: once it has, so the last answer
-has reached the launcher).
+process ends when the world's liveliness goes away.
 """
 
 from __future__ import annotations
@@ -130,6 +130,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_RUNTIME
         received = 0
         groups: list[list[int]] = []
+        ended = False
 
         def state(**extra: object) -> dict[str, Any]:
             sent = [transport.counter.sent_to(g) for g in groups] + [transport.counter.sent_to((WORLD_ID,))]
@@ -171,10 +172,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 answer(waiting=crew.waiting())
             elif op == "end":
                 answer(tallies=crew.tallies(), counts=transport.counter.snapshot(), plans=[cache.misses, cache.hits])
-                if args.send_report:  # the session stays open until the launcher has it: the world goes then
-                    transport.wait_gone(WORLD_ID, args.startup_timeout)
+                if not args.send_report:
+                    return 0
+                ended = True  # the session stays open until the launcher has the answer: it says ``bye`` then
+            elif op == "bye":
                 return 0
-        return EXIT_RUNTIME  # the launcher went away
+        return 0 if ended else EXIT_RUNTIME  # the launcher went away
     finally:
         transport.close()
 
