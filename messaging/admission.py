@@ -184,10 +184,12 @@ def _member_rules(run: str, user: str, own: list[str], reports: list[str]) -> li
         return {"id": f"{user}-{name}", "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": keys}
 
     everyone = [alive_key(run, "*"), gone_key(run, "*")]
+    clocks = [clock_key(run, r) for r in reports]  # a reconfiguration process of another host hears its clock there
     return [
         rule("send", ["put"], "ingress", [data_key(run, "*", n) for n in own]),
-        rule("receive", ["put"], "egress", [data_key(run, n, "*") for n in own]),
-        rule("mailbox", ["declare_subscriber"], "ingress", [data_key(run, n, "*") for n in own]),
+        # the clock keys join these two rules: in rules of their own, they stopped a member hearing its mailboxes
+        rule("receive", ["put"], "egress", [data_key(run, n, "*") for n in own] + clocks),
+        rule("mailbox", ["declare_subscriber"], "ingress", [data_key(run, n, "*") for n in own] + clocks),
         # a client's publisher sends only once it knows a subscriber: it must hear of the others' mailboxes
         rule("peers", ["declare_subscriber"], "egress", [data_key(run, "*", "*")]),
         rule("token", ["liveliness_token"], "ingress", [alive_key(run, n) for n in own]),
@@ -195,8 +197,6 @@ def _member_rules(run: str, user: str, own: list[str], reports: list[str]) -> li
         rule("seen", ["liveliness_token", "declare_liveliness_subscriber", "liveliness_query", "reply"], "egress", everyone),
         rule("report", ["put"], "ingress", [report_key(run, r) for r in reports]),
         rule("reported", ["declare_subscriber"], "egress", [report_key(run, r) for r in reports]),
-        rule("clock", ["declare_subscriber"], "ingress", [clock_key(run, r) for r in reports]),
-        rule("ticks", ["put"], "egress", [clock_key(run, r) for r in reports]),
     ]
 
 
