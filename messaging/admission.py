@@ -18,7 +18,8 @@ hub as a member that speaks for their nodes only (``with_relay``). The hub does 
 relay; the relay knows it by its Zenoh id (``upstream``). When the hub connects to the relay instead
 (``launch --connect``), it logs in to the relay (``upstream_login``), and knows the relay by the Zenoh
 id the launcher chose for it (the relay member's ``zid``). At its end such a process sends its report
-on its own ``report`` key, which only it (and its relay) may put.
+on its own ``report`` key, which only it (and its relay) may put; a reconfiguration process of another
+host also answers every step of the round clock there, and hears the steps on its own ``clock`` key.
 """
 
 from __future__ import annotations
@@ -52,6 +53,11 @@ def gone_key(run: str, node_id: int | str) -> str:
 def report_key(run: str, user: str) -> str:
     """Key expression of the report a Catom process of another host sends the launcher at its end (``"*"``: any)."""
     return f"{KEY_PREFIX}/{run}/report/{user}"
+
+
+def clock_key(run: str, user: str) -> str:
+    """Key expression of the round clock's steps the launcher sends a reconfiguration process of another host."""
+    return f"{KEY_PREFIX}/{run}/clock/{user}"
 
 
 def alive_key(run: str, node_id: int | str) -> str:
@@ -178,10 +184,12 @@ def _member_rules(run: str, user: str, own: list[str], reports: list[str]) -> li
         return {"id": f"{user}-{name}", "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": keys}
 
     everyone = [alive_key(run, "*"), gone_key(run, "*")]
+    clocks = [clock_key(run, r) for r in reports]  # a reconfiguration process of another host hears its clock there
     return [
         rule("send", ["put"], "ingress", [data_key(run, "*", n) for n in own]),
-        rule("receive", ["put"], "egress", [data_key(run, n, "*") for n in own]),
-        rule("mailbox", ["declare_subscriber"], "ingress", [data_key(run, n, "*") for n in own]),
+        # the clock keys join these two rules: in rules of their own, they stopped a member hearing its mailboxes
+        rule("receive", ["put"], "egress", [data_key(run, n, "*") for n in own] + clocks),
+        rule("mailbox", ["declare_subscriber"], "ingress", [data_key(run, n, "*") for n in own] + clocks),
         # a client's publisher sends only once it knows a subscriber: it must hear of the others' mailboxes
         rule("peers", ["declare_subscriber"], "egress", [data_key(run, "*", "*")]),
         rule("token", ["liveliness_token"], "ingress", [alive_key(run, n) for n in own]),
