@@ -23,6 +23,7 @@ Move = tuple[int, int]  # (flat delta to the target, flat delta to the pivot)
 
 _MOVES_LIMIT = 1 << 18  # neighbourhood strings remembered per parity before the table starts over
 _REGIONS_LIMIT = 2048  # region tables kept per layout before they start over
+_INDICES_LIMIT = 4096  # cell sets kept in flat indices per layout before they start over
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,7 @@ class FlatRules:
         self._deltas = tuple(tuple((flat(t), flat(q)) for t, q in links) for links in pairs)
         self.known: tuple[dict[bytes, tuple[Move, ...]], dict[bytes, tuple[Move, ...]]] = ({}, {})  # what moves() found
         self._regions: dict[frozenset[Cell], RegionTable] = {}
+        self._indices: dict[frozenset[Cell], frozenset[int]] = {}
 
     def parity(self, index: int) -> int:
         return ((index % self.z_stride) - PAD) & 1
@@ -96,6 +98,17 @@ class FlatRules:
 
     def neighbourhood(self, states: StateArray, index: int) -> bytes:
         return states.flat[self.reads[self.parity(index)] + index].tobytes()
+
+    def indices(self, states: StateArray, cells: frozenset[Cell]) -> frozenset[int]:
+        """The flat indices of ``cells``: a plan's searches ask about the same ``no_pivot`` Catoms again and again."""
+        found = self._indices.get(cells)
+        if found is None:
+            index = states.index
+            found = frozenset(index(c) for c in cells)
+            if len(self._indices) >= _INDICES_LIMIT:
+                self._indices.clear()
+            self._indices[cells] = found
+        return found
 
     def region(self, states: StateArray, region: frozenset[Cell]) -> RegionTable:
         """The table of ``region`` (its cells outside the grid left out: no Catom ever moves there)."""

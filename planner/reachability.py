@@ -68,7 +68,7 @@ def _search(
     finally:
         flat[index] = before
     position, parity, width, known = table.position, table.parity, tables.width, tables.known
-    avoid = {states.index(c) for c in no_pivot} if no_pivot else None
+    avoid = tables.indices(states, no_pivot) if no_pivot else None
     denied = {(states.index(a), states.index(b)) for a, b in blocked} if blocked else None
     target = None if goal is None else states.index(goal)
     parent = {index: index}
