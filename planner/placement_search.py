@@ -436,7 +436,7 @@ def _stream_way(
     """Motions from the entry to the exit of ``task`` with ``plan``'s bridges standing."""
     assert task.entry is not None and task.exit is not None
     with states.reading(occupied=plan.bridges):
-        return memo.reach_stream(states, rules, task.entry, task.region, no_pivot).get(task.exit, math.inf)
+        return memo.stream_distance(states, rules, task.entry, task.exit, task.region, no_pivot)
 
 
 class PlanCache:

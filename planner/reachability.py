@@ -8,6 +8,7 @@ very same situation from memory, since the searches ask the same often; its owne
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from functools import cache
 
@@ -121,6 +122,10 @@ def reachable(
     stays open when they go.
     """
     table, levels, _ = _search(states, rules, start, region, blocked, refill, no_pivot)
+    return _depths(table, levels, start)
+
+
+def _depths(table: RegionTable, levels: list[list[int]], start: Cell) -> Reach:
     cells, position = table.cells, table.position
     depth = {start: 0}
     for d in range(1, len(levels)):
@@ -147,6 +152,7 @@ class ReachMemo:
     def __init__(self) -> None:
         self._answers: dict[tuple, Reach] = {}
         self._windows: dict[tuple[int, int, str], np.ndarray] = {}
+        self._near: dict[tuple, int] = {}  # (key, goal) -> depth, of the searches that stopped at their goal
         self.hits = 0
 
     def _window(self, states: StateArray, rules: MotionRules, region: frozenset[Cell]) -> np.ndarray:
@@ -160,6 +166,23 @@ class ReachMemo:
             self._windows[key] = found
         return found
 
+    def _key(
+        self,
+        states: StateArray,
+        rules: MotionRules,
+        start: Cell,
+        region: frozenset[Cell],
+        refill: bool,
+        no_pivot: frozenset[Cell],
+    ) -> tuple:
+        occupancy = states.flat[self._window(states, rules, region)].tobytes()
+        return (start, refill, hash(region), hash(no_pivot), occupancy)
+
+    def _keep(self, store: dict, key: tuple, value: object) -> None:
+        if len(store) >= self.LIMIT:
+            store.clear()
+        store[key] = value
+
     def reach(
         self,
         states: StateArray,
@@ -170,17 +193,47 @@ class ReachMemo:
         no_pivot: frozenset[Cell],
     ) -> Reach:
         """:func:`reachable` of ``start`` in ``region``, from memory when the very same situation was asked before."""
-        occupancy = states.flat[self._window(states, rules, region)].tobytes()
-        key = (start, refill, hash(region), hash(no_pivot), occupancy)
+        key = self._key(states, rules, start, region, refill, no_pivot)
         found = self._answers.get(key)
         if found is not None:
             self.hits += 1
             return found
         found = reachable(states, rules, start, region, refill=refill, no_pivot=no_pivot)
-        if len(self._answers) >= self.LIMIT:
-            self._answers.clear()
-        self._answers[key] = found
+        self._keep(self._answers, key, found)
         return found
+
+    def distance(
+        self,
+        states: StateArray,
+        rules: MotionRules,
+        start: Cell,
+        goal: Cell,
+        region: frozenset[Cell],
+        refill: bool,
+        no_pivot: frozenset[Cell],
+    ) -> float:
+        """``reach(...).get(goal, inf)``, by a search that stops at ``goal`` when no answer is in memory.
+
+        Breadth first, the goal's depth when it is met is its depth in the whole search; a search
+        that never meets it is the whole search, and is kept as :meth:`reach`'s answer.
+        """
+        if goal == start:
+            return 0
+        key = self._key(states, rules, start, region, refill, no_pivot)
+        found = self._answers.get(key)
+        if found is not None:
+            self.hits += 1
+            return found.get(goal, math.inf)
+        near = self._near.get((key, goal))
+        if near is not None:
+            self.hits += 1
+            return near
+        table, levels, parent = _search(states, rules, start, region, frozenset(), refill, no_pivot, goal)
+        if states.index(goal) in parent:
+            self._keep(self._near, (key, goal), len(levels) - 1)
+            return len(levels) - 1
+        self._keep(self._answers, key, _depths(table, levels, start))
+        return math.inf
 
     def reach_stream(
         self,
@@ -194,6 +247,21 @@ class ReachMemo:
         alone = self.reach(states, rules, entry, region, False, no_pivot)
         followed = self.reach(states, rules, entry, region, True, no_pivot)
         return {c: d for c, d in alone.items() if c in followed}
+
+    def stream_distance(
+        self,
+        states: StateArray,
+        rules: MotionRules,
+        entry: Cell,
+        goal: Cell,
+        region: frozenset[Cell],
+        no_pivot: frozenset[Cell] = frozenset(),
+    ) -> float:
+        """``reach_stream(...).get(goal, inf)``, by searches that stop at ``goal`` (:meth:`distance`)."""
+        alone = self.distance(states, rules, entry, goal, region, False, no_pivot)
+        if alone == math.inf or self.distance(states, rules, entry, goal, region, True, no_pivot) == math.inf:
+            return math.inf
+        return alone
 
 
 def shortest_path(

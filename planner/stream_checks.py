@@ -8,6 +8,7 @@ that the next hop still has a plan.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -113,9 +114,12 @@ class Upstream:
 
         def reaches(start: Cell, goal: Cell | None, task: StreamTask, stream: bool = False) -> bool:
             budget.spend(1 + stream)
+            memo = budget.memo
+            if goal is None:
+                return False
             if stream:
-                return goal in budget.memo.reach_stream(states, rules, start, task.region, self.no_pivot)
-            return goal in budget.memo.reach(states, rules, start, task.region, False, self.no_pivot)
+                return memo.stream_distance(states, rules, start, goal, task.region, self.no_pivot) < math.inf
+            return memo.distance(states, rules, start, goal, task.region, False, self.no_pivot) < math.inf
 
         waiting = {cell: states.get(cell) for cell in self.waiting}  # put back as found, whatever stood there
         for cell in self.parked:

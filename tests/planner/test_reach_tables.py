@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import itertools
+import math
 import random
 from collections import deque
 
 import numpy as np
 import pytest
 
-from catomnav.planner.reachability import reachable, shortest_path
+from catomnav.planner.reachability import ReachMemo, reachable, shortest_path
 from catomnav.sim.lattice import Cell, Grid
 from catomnav.sim.motion_rules import EMPTY, OCCUPIED, OUTSIDE, RULE_NAMES, MotionRules, motion_rules
 from catomnav.sim.world import StateArray
@@ -96,3 +97,35 @@ def test_flat_reachability_reaches_the_cells_in_the_order_and_depth_of_a_cell_by
                     assert _one_by_one(moved, rules, a, region, blocked, False, no_pivot).get(b) == 1  # one motion
             checked += len(found) > 1
     assert checked > 30  # most searches went somewhere
+
+
+def test_memo_distances_by_searches_that_stop_at_the_goal_are_those_of_whole_searches() -> None:
+    """``ReachMemo.distance`` and ``stream_distance`` answer as ``reach(...).get(goal)`` and ``reach_stream``, asked
+    before or after the whole search is in memory."""
+    rules = motion_rules()
+    rng = random.Random(5)
+    finite = 0
+    for _ in range(12):
+        size = (rng.randint(5, 8), rng.randint(5, 8), rng.randint(5, 8))
+        states = StateArray(Grid(size))
+        cells = [(x, y, z) for x in range(size[0]) for y in range(size[1]) for z in range(size[2])]
+        for cell in cells:
+            if rng.random() < 0.45:
+                states.set(cell, OCCUPIED)
+        region = frozenset(c for c in cells if rng.random() < 0.8)
+        for _ in range(5):
+            start = rng.choice(cells)
+            no_pivot = frozenset(rng.sample(cells, rng.randint(0, 10)))
+            whole = reachable(states, rules, start, region, no_pivot=no_pivot)
+            goals = rng.sample(sorted(whole), min(3, len(whole))) + rng.sample(cells, 2)  # some reached, some maybe not
+            stream = ReachMemo().reach_stream(states, rules, start, region, no_pivot)
+            first, later = ReachMemo(), ReachMemo()
+            later.reach(states, rules, start, region, False, no_pivot)  # the whole search in memory first
+            for goal in goals + [start]:
+                expected = whole.get(goal, math.inf)
+                assert first.distance(states, rules, start, goal, region, False, no_pivot) == expected
+                assert first.distance(states, rules, start, goal, region, False, no_pivot) == expected  # from memory
+                assert later.distance(states, rules, start, goal, region, False, no_pivot) == expected
+                assert first.stream_distance(states, rules, start, goal, region, no_pivot) == stream.get(goal, math.inf)
+                finite += expected < math.inf and goal != start
+    assert finite > 10  # goals were met on the way, not only searches that never met them
