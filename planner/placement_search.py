@@ -24,9 +24,11 @@ import math
 from dataclasses import dataclass, field
 from functools import cache, cached_property
 
+import numpy as np
+
 from ..sim.lattice import Cell, connected_without, neighbours, world_position
 from ..sim.motion_rules import DEFAULT_RULE, EMPTY, OCCUPIED, MotionRules, motion_rules
-from ..sim.world import StateArray
+from ..sim.world import PAD, StateArray
 from .reachability import Reach, ReachMemo, rule_window
 from .stream_checks import Budget, Check, GiveUp, Phase, Upstream, relative
 from .stream_task import StreamPlan, StreamTask
@@ -73,6 +75,26 @@ def _position(cell: Cell) -> tuple[float, float, float]:
 
 def _distance(a: Cell, b: Cell) -> float:
     return math.dist(_position(a), _position(b))
+
+
+@dataclass(frozen=True)
+class _Window:
+    """The cells the rules read around a region (:func:`~.reachability.rule_window`), as :meth:`_Search.may_leave`
+    reads them: each one's place in one gather of flat indices, and those with a neighbour outside."""
+
+    position: dict[Cell, int]
+    index: np.ndarray
+    border: frozenset[Cell]
+
+
+@cache
+def _leaving_window(region: frozenset[Cell], rules: MotionRules, shape: tuple[int, int, int]) -> _Window:
+    window = sorted(rule_window(region, rules))
+    inside = set(window)
+    a, b = shape[1] * shape[2], shape[2]
+    index = np.array([(x + PAD) * a + (y + PAD) * b + z + PAD for x, y, z in window], dtype=np.intp)  # StateArray.index
+    border = frozenset(c for c in window if any(n not in inside for n in neighbours(c)))
+    return _Window({c: k for k, c in enumerate(window)}, index, border)
 
 
 @dataclass(frozen=True)
@@ -188,15 +210,15 @@ class _Search:
         taken as connected: the answer then depends on nothing outside that window, which is what
         a cached plan is keyed on.
         """
-        window = rule_window(self.task.region, self.rules)
+        window = _leaving_window(self.task.region, self.rules, self.states.shape)
+        occupancy = self.states.flat[window.index].tobytes()
+        position = window.position
 
         def inside(c: Cell) -> bool:
-            return c in window and self.states.get(c) == OCCUPIED
+            at = position.get(c)
+            return at is not None and occupancy[at] == OCCUPIED
 
-        def escapes(c: Cell) -> bool:
-            return any(n not in window for n in neighbours(c))
-
-        return connected_without(cell, inside, escapes)
+        return connected_without(cell, inside, window.border.__contains__)
 
     def admissible(self, phase: Phase, bridges: tuple[Cell, ...], taken: Cell | None = None) -> bool:
         return self.check is None or self.check(phase, self.states, taken, bridges, self.budget)
