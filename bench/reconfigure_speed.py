@@ -2,7 +2,8 @@
 
 Each run goes in its own interpreter (memory transport, seed 0), so that its peak RSS
 (``ru_maxrss``) is the run's alone: imports, plan, world, firmware and the placement search's caches.
-The earlier figures are those issue 33 quotes for the code before it (same machine class).
+The earlier figures are those issue 33 quotes for the code before it (same machine class), and the CPU
+seconds of main before the goal-directed searches, measured alone on this machine.
 """
 
 from __future__ import annotations
@@ -35,10 +36,14 @@ RUNS: tuple[tuple[str, str], ...] = (
     ("ltoc1-on-block", "astar"),
     ("ltoc1-on-block", "rl"),
 )
-EARLIER = {  # issue 33: the code before it, memory transport, seed 0
-    ("ltoc1", "rl"): "17 s",
-    ("ltoc", "rl"): "~95 s",
+EARLIER = {  # issue 33 (the code before it), then main before the goal-directed searches (CPU s), memory transport, seed 0
+    ("ltoc1", "rl"): "17 s; main: 4.6 s CPU",
+    ("ltoc", "rl"): "~95 s; main: 24.3 s CPU",
+    ("humanoid", "rl"): "main: 21.2 s CPU",
+    ("humanoid", "astar"): "main: 16.1 s CPU",
     ("humanoid3d", "rl"): "42 min (44 with A*), 420-525 MB",
+    ("ltoc1-on-block", "astar"): "19.4 s CPU (docs/speed.md)",
+    ("ltoc1-on-block", "rl"): "21.1 s CPU (docs/speed.md)",
 }
 BARS = {  # issue 33's bars: wall seconds, peak MB
     ("ltoc", "rl"): (20, None),
