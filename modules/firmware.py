@@ -84,6 +84,7 @@ from ..messaging import (
 from ..planner.mm_route import HopGraph
 from ..sim.lattice import N_DIRECTIONS, Cell, Grid, direction_to, neighbour
 from ..sim.local_view import LocalView, NeighbourReport
+from ..sim.planned_distance import PlannedDistance
 from .gather_navigator import GatherRelay
 from .navigator import Navigator, Policy
 from .query_budget import DEFAULT_LIMITS, QueryBudget, QueryLimits
@@ -125,8 +126,9 @@ class Catom:
     makes the strategy of this Catom if it is told to move; ``remember_reports``, see the module docstring;
     ``query_limits`` bound the queries it answers (see ``query_budget``); ``retry`` (default:
     ``RetrySettings(reply_timeout=reply_timeout)``): its timeouts and attempts. ``route``: the run's route
-    setup, if it has one (the mover follows its plan; the planner's Catom plays the route planner over
-    ``route_hops``, the hop graph of the structure as built).
+    setup, if it has one (the mover follows its plan, with the structure as designed of ``route_hops`` for a
+    policy that reads planned distances; the planner's Catom plays the route planner over ``route_hops``,
+    the hop graph of the structure as built).
     """
 
     def __init__(
@@ -145,6 +147,7 @@ class Catom:
     ) -> None:
         self.retry = retry or RetrySettings(reply_timeout=reply_timeout)
         self.route = route
+        self.route_hops = route_hops
         self.policy = policy
         self.query_budget = QueryBudget(query_limits)
         self.memory = ReportMemory() if remember_reports else None
@@ -339,8 +342,9 @@ class Catom:
                     route.plan if route is not None and route.mover == self.node_id and route.plan.goal == msg.goal else None
                 )
                 settings = None if route is None else route.settings
+                designed = None if plan is None or self.route_hops is None else PlannedDistance(self.route_hops.graph)
                 self.navigator = Navigator(
-                    self.policy, self.cell, msg.goal, msg.max_steps, route=plan, route_settings=settings
+                    self.policy, self.cell, msg.goal, msg.max_steps, route=plan, route_settings=settings, planned=designed
                 )
                 self._next_decision()
 

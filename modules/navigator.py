@@ -11,7 +11,8 @@ the run) the question is put towards the current local goal instead of the goal,
 moves on as the evaluation's ``run_episode`` moves it: when the Catom's own cell is in a later hop's
 MM. A local goal not reached within its patience (:class:`~catomnav.planner.route_plan.RouteSettings`)
 gives way to the hop's next cell; when the hop has none left, the navigator says which hop is closed
-(:attr:`Navigator.closed`) and waits for a new plan (:meth:`Navigator.follow`).
+(:attr:`Navigator.closed`) and waits for a new plan (:meth:`Navigator.follow`). A policy of layout
+``hop-v1`` also reads the planned distances of the structure as designed (``planned``, part of the plan).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from ..sim.local_view import BelievedMotion, LocalView
 from ..sim.motion_rules import DEFAULT_RULE, motion_rules
 from ..sim.navigation_memory import NavigationMemory
 from ..sim.observation import ObservationLayout, Observer
+from ..sim.planned_distance import PlannedDistance
 
 
 class Policy(Protocol):
@@ -50,6 +52,7 @@ class Navigator:
         allowed: Collection[Cell] | None = None,
         route: RoutePlan | None = None,
         route_settings: RouteSettings | None = None,
+        planned: PlannedDistance | None = None,
     ) -> None:
         self.policy = policy
         self.allowed = allowed  # None: anywhere; else only motions into these cells are offered
@@ -59,6 +62,7 @@ class Navigator:
         self.route = None if route is None else RouteProgress(route, route_settings)
         self.memory = NavigationMemory(start, goal if self.route is None else self.route.local_goal)
         self.max_steps = max_steps
+        self.planned = planned  # the designed structure's distances, for a policy of layout hop-v1
 
     @property
     def outcome(self) -> str | None:
@@ -80,7 +84,7 @@ class Navigator:
         believed = view.believed_motions(self.rules)
         if self.allowed is not None:
             believed = [m for m in believed if m.target in self.allowed]
-        choices, obs = self.memory.question(self.observer, believed, self.observer.occupancy(view))
+        choices, obs = self.memory.question(self.observer, believed, self.observer.occupancy(view), self.planned)
         if not choices.mask.any():
             return None
         target = choices.targets[self.policy.act(obs, choices.mask)]

@@ -43,8 +43,8 @@ class Host:
     """The Catoms ``ids`` of this process on ``transport``, all holding ``policy`` (and ``pilot``, see ``Catom``).
 
     ``retry`` (default: ``RetrySettings(reply_timeout=reply_timeout)``): the Catoms' timeouts and attempts.
-    ``route``: the run's route setup (the route planner's Catom, if hosted here, builds the hop graph of
-    ``route_scenario`` as built).
+    ``route``: the run's route setup (the route planner's Catom and the mover, if hosted here, get the hop graph
+    of ``route_scenario`` as built: the planner's model, and the designed structure of the mover's plan).
     """
 
     def __init__(
@@ -62,7 +62,11 @@ class Host:
         self.transport = transport
         self.retry = retry or RetrySettings(reply_timeout=reply_timeout)
         ids = sorted(ids)
-        hops = hop_graph_of(route_scenario) if route is not None and route_scenario and route.planner in ids else None
+        hops = (
+            hop_graph_of(route_scenario)
+            if route is not None and route_scenario and (route.planner in ids or route.mover in ids)
+            else None
+        )
         self.catoms = [
             Catom(transport, node, policy, clock, pilot=pilot, retry=self.retry, route=route, route_hops=hops) for node in ids
         ]

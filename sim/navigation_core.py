@@ -56,7 +56,7 @@ def action_index(action: Any, n: int) -> int:
 def navigation_observation_space(layout: str, grid: Grid) -> spaces.Dict:
     """Float32 boxes of the layout's keys; bounds wide enough for any cell of ``grid``."""
     extent = float(max(grid.size))
-    bounds = {"goal": (-2 * extent, 2 * extent), "candidates": (0, extent)}
+    bounds = {"goal": (-2 * extent, 2 * extent), "candidates": (0, extent), "planned": (-1.0, 1.0)}
     return spaces.Dict(
         {key: spaces.Box(*bounds.get(key, (0.0, 1.0)), shape, np.float32) for key, shape in LAYOUTS[layout].keys}
     )

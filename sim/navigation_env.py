@@ -30,6 +30,7 @@ from .navigation_core import (
 )
 from .navigation_memory import NavigationMemory
 from .observation import DEFAULT_LAYOUT, Choices, Observer
+from .planned_distance import PlannedDistance
 from .scenarios import Scenario, ScenarioError, get_scenario
 
 __all__ = ["NavigationEnv", "RewardConfig"]
@@ -61,6 +62,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
     | local-v1 | mask | 18 | slots believed feasible (not yet denied here) |
     | local-v1 | occupancy | 54 | known Catoms within two lattice steps |
     | local-v1 | visited | 18 | visits so far of each slot's target cell, capped at 3, / 3 |
+    | hop-v1 | (local-v1's keys) and planned | 18 | change in motions to the (local) goal on the designed structure, -1..1 |
     | padded-v1 | candidates | 20x3 | feasible target cells, zero padded; last row = goal |
     | padded-v1 | goal | 3 | goal cell |
 
@@ -139,6 +141,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
         self._grid = world.grid
         self._static = frozenset(self.graph.module_at)
         self.observer = Observer(layout)
+        self.planned = PlannedDistance(self.graph) if layout == "hop-v1" else None  # the plan's designed structure
         self.observation_space = navigation_observation_space(layout, self._grid)
         self.action_space = spaces.Discrete(self.observer.layout.n_actions)
         self._views = ViewCache()
@@ -160,7 +163,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
 
     def _observe(self) -> dict[str, np.ndarray]:
         view = self._view(self._memory.cell)
-        self._choices, obs = self._memory.question(self.observer, view.believed, view.occupancy.copy())
+        self._choices, obs = self._memory.question(self.observer, view.believed, view.occupancy.copy(), self.planned)
         return obs
 
     @property
@@ -183,7 +186,9 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
             view = self._view(cell)
             choices = self.observer.choices(cell, view.believed)
             if choices.mask.any():
-                out.append((self.observer.observe(cell, goal, choices, view.occupancy.copy(), {cell}), choices.mask))
+                towards = None if self.planned is None else (lambda c, planned=self.planned: planned(c, goal))
+                obs = self.observer.observe(cell, goal, choices, view.occupancy.copy(), {cell}, towards)
+                out.append((obs, choices.mask))
         return out
 
     def action_masks(self) -> np.ndarray:

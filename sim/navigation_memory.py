@@ -18,6 +18,7 @@ import numpy as np
 from .lattice import Cell
 from .local_view import BelievedMotion
 from .observation import Choices, Observer
+from .planned_distance import PlannedDistance
 
 
 @dataclass
@@ -35,11 +36,18 @@ class NavigationMemory:
             self.visited[self.cell] = 1
 
     def question(
-        self, observer: Observer, believed: Sequence[BelievedMotion], occupancy: np.ndarray
+        self,
+        observer: Observer,
+        believed: Sequence[BelievedMotion],
+        occupancy: np.ndarray,
+        planned: PlannedDistance | None = None,
     ) -> tuple[Choices, dict[str, np.ndarray]]:
-        """The choices offered here and the policy's observation (``occupancy`` from ``observer.occupancy``)."""
+        """The choices offered here and the policy's observation (``occupancy`` from ``observer.occupancy``;
+        ``planned``: the designed structure's distances, which the ``hop-v1`` layout needs)."""
         choices = observer.choices(self.cell, believed, self.denied)
-        return choices, observer.observe(self.cell, self.goal, choices, occupancy, self.visited)
+        goal = self.goal
+        towards = None if planned is None else (lambda cell: planned(cell, goal))
+        return choices, observer.observe(self.cell, goal, choices, occupancy, self.visited, towards)
 
     def moved(self, cell: Cell) -> bool:
         """The Catom moved to ``cell``; returns whether it had been there before."""

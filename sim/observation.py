@@ -11,6 +11,10 @@ Catom. Two layouts exist:
   and ``visited`` (how often the slot's target cell was visited earlier in the episode: 0, 1/3,
   2/3, or 1 for three visits or more; a count rather than a flag, so that a deterministic policy
   caught in a loop sees its observation change and can leave it).
+* ``hop-v1``: ``local-v1`` plus ``planned``: for each slot, the change in motions to the goal on
+  the structure as designed (:class:`~catomnav.sim.planned_distance.PlannedDistance`, part of the
+  plan): -1 nearer, 0 as near, +1 further or cut off; 0 for a masked slot. It shows the short way
+  through the hop; faults, which the design does not know, show only through ``mask``.
 * ``padded-v1`` (the paper's): actions index a list of 20 candidates; ``candidates`` holds the
   feasible target cells (absolute coordinates) padded with zeros, the last row holds the goal and
   is always masked; ``goal`` is the absolute goal cell.
@@ -18,7 +22,7 @@ Catom. Two layouts exist:
 
 from __future__ import annotations
 
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,6 +114,17 @@ LAYOUTS: dict[str, ObservationLayout] = {
         (("goal", (3,)), ("mask", (N_SLOTS,)), ("occupancy", (len(TWO_HOP_VECTORS),)), ("visited", (N_SLOTS,))),
         N_SLOTS,
     ),
+    "hop-v1": ObservationLayout(
+        "hop-v1",
+        (
+            ("goal", (3,)),
+            ("mask", (N_SLOTS,)),
+            ("occupancy", (len(TWO_HOP_VECTORS),)),
+            ("planned", (N_SLOTS,)),
+            ("visited", (N_SLOTS,)),
+        ),
+        N_SLOTS,
+    ),
     "padded-v1": ObservationLayout("padded-v1", (("candidates", (PADDED_SLOTS, 3)), ("goal", (3,))), PADDED_SLOTS),
 }
 DEFAULT_LAYOUT = "local-v1"
@@ -159,8 +174,10 @@ class Observer:
         choices: Choices,
         occupancy: np.ndarray | None,
         visited: Mapping[Cell, int] | Collection[Cell] = (),
+        planned: Callable[[Cell], int | None] | None = None,
     ) -> dict[str, np.ndarray]:
-        """The policy input; ``visited`` counts visits per cell (a plain collection counts each once)."""
+        """The policy input; ``visited`` counts visits per cell (a plain collection counts each once);
+        ``planned`` (``hop-v1`` only, required there): a cell's motions to ``goal`` on the designed structure."""
         if self.layout.name == "padded-v1":
             candidates = np.zeros((PADDED_SLOTS, 3), dtype=np.float32)
             for k, t in enumerate(choices.targets):
@@ -176,4 +193,22 @@ class Observer:
             if t is not None and t in counts:
                 seen[k] = min(counts[t], VISIT_CAP) / VISIT_CAP
         assert occupancy is not None
-        return {"goal": rel, "mask": choices.mask.astype(np.float32), "occupancy": occupancy, "visited": seen}
+        obs = {"goal": rel, "mask": choices.mask.astype(np.float32), "occupancy": occupancy, "visited": seen}
+        if self.layout.name == "hop-v1":
+            if planned is None:
+                raise ValueError("observation layout hop-v1 needs the planned distances of the structure as designed")
+            obs["planned"] = planned_changes(cell, choices.targets, planned)
+        return obs
+
+
+def planned_changes(cell: Cell, targets: Sequence[Cell | None], planned: Callable[[Cell], int | None]) -> np.ndarray:
+    """Per slot, the change in planned motions to the goal its motion makes, in -1..1 (0: masked, or ``cell`` cut off)."""
+    out = np.zeros(len(targets), dtype=np.float32)
+    here = planned(cell)
+    if here is None:
+        return out
+    for k, t in enumerate(targets):
+        if t is not None:
+            there = planned(t)
+            out[k] = 1.0 if there is None else float(np.clip(there - here, -1, 1))
+    return out
