@@ -12,7 +12,8 @@ moves on as the evaluation's ``run_episode`` moves it: when the Catom's own cell
 MM. A local goal not reached within its patience (:class:`~catomnav.planner.route_plan.RouteSettings`)
 gives way to the hop's next cell; when the hop has none left, the navigator says which hop is closed
 (:attr:`Navigator.closed`) and waits for a new plan (:meth:`Navigator.follow`). A policy of layout
-``hop-v1`` also reads the planned distances of the structure as designed (``planned``, part of the plan).
+``hop-v1`` also reads the planned distances of the structure as designed (``planned``, part of the plan),
+round the faults its views have shown.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from ..sim.local_view import BelievedMotion, LocalView
 from ..sim.motion_rules import DEFAULT_RULE, motion_rules
 from ..sim.navigation_memory import NavigationMemory
 from ..sim.observation import ObservationLayout, Observer
-from ..sim.planned_distance import PlannedDistance
+from ..sim.planned_distance import PlannedDistance, sensed_faults
 
 
 class Policy(Protocol):
@@ -84,7 +85,8 @@ class Navigator:
         believed = view.believed_motions(self.rules)
         if self.allowed is not None:
             believed = [m for m in believed if m.target in self.allowed]
-        choices, obs = self.memory.question(self.observer, believed, self.observer.occupancy(view), self.planned)
+        sensed = sensed_faults(view) if self.planned is not None else frozenset()
+        choices, obs = self.memory.question(self.observer, believed, self.observer.occupancy(view), self.planned, sensed)
         if not choices.mask.any():
             return None
         target = choices.targets[self.policy.act(obs, choices.mask)]

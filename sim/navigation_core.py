@@ -24,7 +24,8 @@ from .lattice import Cell, Grid, neighbours
 from .local_view import BelievedMotion, view_in
 from .motion_graph import UNREACHABLE, MotionGraph
 from .motion_rules import MotionRules
-from .observation import LAYOUTS, Observer
+from .observation import CUT_OFF, LAYOUTS, Observer
+from .planned_distance import SensedFault, sensed_faults
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ def action_index(action: Any, n: int) -> int:
 def navigation_observation_space(layout: str, grid: Grid) -> spaces.Dict:
     """Float32 boxes of the layout's keys; bounds wide enough for any cell of ``grid``."""
     extent = float(max(grid.size))
-    bounds = {"goal": (-2 * extent, 2 * extent), "candidates": (0, extent), "planned": (-1.0, 1.0)}
+    bounds = {"goal": (-2 * extent, 2 * extent), "candidates": (0, extent), "planned": (-1.0, CUT_OFF)}
     return spaces.Dict(
         {key: spaces.Box(*bounds.get(key, (0.0, 1.0)), shape, np.float32) for key, shape in LAYOUTS[layout].keys}
     )
@@ -68,6 +69,7 @@ class CellView:
 
     believed: tuple[BelievedMotion, ...]
     occupancy: np.ndarray
+    sensed: frozenset[SensedFault] = frozenset()  # the faults the view shows (for the hop-v1 planned distances)
 
 
 def local_faults(cell: Cell, resolved: ResolvedFaults) -> frozenset:
@@ -114,7 +116,7 @@ def cell_view(
 ) -> CellView:
     """The view a Catom assembles from its neighbours' answers (``local_view``, as the firmware does)."""
     view = view_in(cell, grid, is_occupied, resolved)
-    return CellView(tuple(view.believed_motions(rules)), observer.occupancy(view))
+    return CellView(tuple(view.believed_motions(rules)), observer.occupancy(view), sensed_faults(view))
 
 
 @dataclass(frozen=True)

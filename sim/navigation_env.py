@@ -62,7 +62,7 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
     | local-v1 | mask | 18 | slots believed feasible (not yet denied here) |
     | local-v1 | occupancy | 54 | known Catoms within two lattice steps |
     | local-v1 | visited | 18 | visits so far of each slot's target cell, capped at 3, / 3 |
-    | hop-v1 | (local-v1's keys) and planned | 18 | change in motions to the (local) goal on the designed structure, -1..1 |
+    | hop-v1 | (local-v1's keys) and planned | 18 | change in planned motions to the (local) goal, -1..1; 2: a trap |
     | padded-v1 | candidates | 20x3 | feasible target cells, zero padded; last row = goal |
     | padded-v1 | goal | 3 | goal cell |
 
@@ -163,7 +163,8 @@ class NavigationEnv(gym.Env[dict[str, np.ndarray], int]):
 
     def _observe(self) -> dict[str, np.ndarray]:
         view = self._view(self._memory.cell)
-        self._choices, obs = self._memory.question(self.observer, view.believed, view.occupancy.copy(), self.planned)
+        memory = self._memory
+        self._choices, obs = memory.question(self.observer, view.believed, view.occupancy.copy(), self.planned, view.sensed)
         return obs
 
     @property

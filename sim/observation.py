@@ -13,7 +13,8 @@ Catom. Two layouts exist:
   caught in a loop sees its observation change and can leave it).
 * ``hop-v1``: ``local-v1`` plus ``planned``: for each slot, the change in motions to the goal on
   the structure as designed (:class:`~catomnav.sim.planned_distance.PlannedDistance`, part of the
-  plan): -1 nearer, 0 as near, +1 further or cut off; 0 for a masked slot. It shows the short way
+  plan): -1 nearer, 0 as near, +1 further, 2 cut off (a cell the designed structure lets a lone
+  Catom enter but not leave towards the goal: a trap); 0 for a masked slot. It shows the short way
   through the hop; faults, which the design does not know, show only through ``mask``.
 * ``padded-v1`` (the paper's): actions index a list of 20 candidates; ``candidates`` holds the
   feasible target cells (absolute coordinates) padded with zeros, the last row holds the goal and
@@ -33,6 +34,7 @@ from .local_view import BelievedMotion, LocalView
 N_SLOTS = 18
 PADDED_SLOTS = 20
 VISIT_CAP = 3
+CUT_OFF = 2.0  # the ``planned`` value of a slot whose target cell has no way to the goal on the designed structure
 
 
 def _slot_vectors() -> tuple[tuple[float, float, float], ...]:
@@ -202,7 +204,8 @@ class Observer:
 
 
 def planned_changes(cell: Cell, targets: Sequence[Cell | None], planned: Callable[[Cell], int | None]) -> np.ndarray:
-    """Per slot, the change in planned motions to the goal its motion makes, in -1..1 (0: masked, or ``cell`` cut off)."""
+    """Per slot, the change in planned motions to the goal its motion makes, in -1..1, or ``CUT_OFF`` (0: masked, or
+    ``cell`` itself cut off)."""
     out = np.zeros(len(targets), dtype=np.float32)
     here = planned(cell)
     if here is None:
@@ -210,5 +213,5 @@ def planned_changes(cell: Cell, targets: Sequence[Cell | None], planned: Callabl
     for k, t in enumerate(targets):
         if t is not None:
             there = planned(t)
-            out[k] = 1.0 if there is None else float(np.clip(there - here, -1, 1))
+            out[k] = CUT_OFF if there is None else float(np.clip(there - here, -1, 1))
     return out

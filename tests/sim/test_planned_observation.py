@@ -4,9 +4,12 @@ import numpy as np
 import pytest
 
 from catomnav.planner.mm_route import HopGraph
-from catomnav.sim.faults import FaultyCell
+from catomnav.sim.faults import ConnectorFault, DeadModule
+from catomnav.sim.lattice import neighbours
+from catomnav.sim.local_view import view_in
 from catomnav.sim.navigation_env import NavigationEnv
-from catomnav.sim.observation import LAYOUTS, Observer
+from catomnav.sim.observation import CUT_OFF, LAYOUTS, Observer
+from catomnav.sim.planned_distance import PlannedDistance, sensed_faults
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +38,8 @@ def test_each_slot_shows_whether_its_motion_brings_the_catom_nearer_its_local_go
         if target is None:
             assert obs["planned"][k] == 0
         else:
-            there = env.graph.distance(target, local, ())  # None: a believed motion the lone mover never makes
-            assert obs["planned"][k] == (1 if there is None else np.clip(there - here, -1, 1))
+            there = env.graph.distance(target, local, ())  # None: a trap, or a believed motion the mover never makes
+            assert obs["planned"][k] == (CUT_OFF if there is None else np.clip(there - here, -1, 1))
     assert (obs["planned"] == -1).any()
 
 
@@ -51,14 +54,34 @@ def test_always_taking_a_nearer_slot_follows_the_plan_at_the_optimum_length(env,
     assert info["success"] and info["motions"] <= len(router.planned_path(start, goal)) - 1 + info["hops"]
 
 
-def test_faults_are_not_in_the_plan_they_show_only_through_the_mask(env, router):
+def test_a_dead_neighbour_the_catom_has_sensed_is_routed_round_in_its_planned_distances(env, router):
     start, goal = router.entry((0, 0, 0)), router.entry((2, 2, 2))
-    clean, _ = env.reset(options={"start": start, "goal": goal, "router": router})
-    blocked = next(t for k, t in enumerate(env.current_choices.targets) if clean["planned"][k] == -1)
-    faulty, _ = env.reset(options={"start": start, "goal": goal, "router": router, "faults": [FaultyCell(blocked)]})
-    assert blocked not in env.current_choices.targets
-    kept = env.current_choices.mask.astype(bool)
-    assert np.array_equal(faulty["planned"][kept], clean["planned"][kept])
+    local = router(start, goal)[0]
+    dead = next(
+        DeadModule(env.graph.module_at[c])
+        for c in neighbours(start)
+        if c in env.graph.module_at
+        and env.graph.distance(start, local, [DeadModule(env.graph.module_at[c])]) is not None
+        and env.graph.distance(start, local, [DeadModule(env.graph.module_at[c])]) != env.graph.distance(start, local, [])
+    )
+    obs, _ = env.reset(options={"start": start, "goal": goal, "router": router, "faults": [dead]})
+    here = env.graph.distance(start, local, [dead])
+    for k, target in enumerate(env.current_choices.targets):
+        if target is not None:
+            there = env.graph.distance(target, local, [dead])
+            assert obs["planned"][k] == (CUT_OFF if there is None else np.clip(there - here, -1, 1))
+
+
+def test_sensed_faults_are_the_broken_connectors_reported_and_the_silent_neighbours(env):
+    cell = env.goals[0]
+    touching = [c for c in neighbours(cell) if c in env.graph.module_at]
+    silent, broken = touching[0], touching[1]
+    faults = [DeadModule(env.graph.module_at[silent]), ConnectorFault(env.graph.module_at[broken], 3)]
+    view = view_in(cell, env.scenario.world().grid, env.graph.module_at.__contains__, env.graph.resolve(faults))
+    assert sensed_faults(view) == {(silent, -1), (broken, 3)}
+    planned = PlannedDistance(env.graph)
+    assert set(planned.faults(sensed_faults(view))) == set(faults)
+    assert planned(cell, env.goals[-1], sensed_faults(view)) == env.graph.distance(cell, env.goals[-1], faults)
 
 
 def test_hop_v1_without_the_designed_structure_is_refused():
