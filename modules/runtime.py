@@ -16,6 +16,7 @@ Two hosts share :class:`Host`:
 
 from __future__ import annotations
 
+import functools
 import os
 import resource
 import time
@@ -32,6 +33,7 @@ from .route_repair import RouteSetup, hop_graph_of
 
 if TYPE_CHECKING:
     from ..messaging.admission import Credentials
+    from ..sim.motion_graph import MotionGraph
 
 TICK_S = 0.2  # longest a process host waits for a message before it looks at the time (timeouts are seconds)
 
@@ -39,12 +41,18 @@ EXIT_OK = 0
 EXIT_RUNTIME = 3  # the run could not go on: start-up timed out, the world (or the launcher) went away
 
 
+@functools.cache
+def designed_graph(scenario: str) -> MotionGraph:
+    """The lone mover's motion graph of a built-in scenario as designed (no faults): the structure of a mover's plan."""
+    return hop_graph_of(scenario).graph  # the same graph the planner's hop graph is built on, built once a process
+
+
 class Host:
     """The Catoms ``ids`` of this process on ``transport``, all holding ``policy`` (and ``pilot``, see ``Catom``).
 
     ``retry`` (default: ``RetrySettings(reply_timeout=reply_timeout)``): the Catoms' timeouts and attempts.
-    ``route``: the run's route setup (the route planner's Catom and the mover, if hosted here, get the hop graph
-    of ``route_scenario`` as built: the planner's model, and the designed structure of the mover's plan).
+    ``route``: the run's route setup (the route planner's Catom, if hosted here, builds the hop graph of
+    ``route_scenario`` as built; the mover gets its designed structure with its plan, built when it starts).
     """
 
     def __init__(
@@ -62,13 +70,21 @@ class Host:
         self.transport = transport
         self.retry = retry or RetrySettings(reply_timeout=reply_timeout)
         ids = sorted(ids)
-        hops = (
-            hop_graph_of(route_scenario)
-            if route is not None and route_scenario and (route.planner in ids or route.mover in ids)
-            else None
-        )
+        hops = hop_graph_of(route_scenario) if route is not None and route_scenario and route.planner in ids else None
+        design = functools.partial(designed_graph, route_scenario) if route is not None and route_scenario else None
         self.catoms = [
-            Catom(transport, node, policy, clock, pilot=pilot, retry=self.retry, route=route, route_hops=hops) for node in ids
+            Catom(
+                transport,
+                node,
+                policy,
+                clock,
+                pilot=pilot,
+                retry=self.retry,
+                route=route,
+                route_hops=hops,
+                route_design=design,
+            )
+            for node in ids
         ]
         self._up = list(self.catoms)  # the Catoms not yet known to be shut down, pruned now and then
         self._gone_since_pruned = 0

@@ -29,8 +29,8 @@ def policy() -> NumpyPolicy:
 
 
 @pytest.fixture(scope="module")
-def env() -> NavigationEnv:
-    return NavigationEnv(SCAFFOLD, start="goals", max_steps=200)
+def env(policy: NumpyPolicy) -> NavigationEnv:
+    return NavigationEnv(SCAFFOLD, start="goals", max_steps=200, layout=policy.layout.name)
 
 
 def launch(config: LaunchConfig, policy: NumpyPolicy, episode: Episode | None = None) -> LaunchResult:
@@ -66,9 +66,9 @@ def test_the_firmware_makes_the_hops_of_the_evaluation(policy: NumpyPolicy, env:
         assert result.path == [tuple(c) for c in expected["path"]] and result.success == expected["success"]
 
 
-def test_direct_stays_the_default_and_plans_no_route(policy: NumpyPolicy) -> None:
+def test_direct_stays_the_default_and_plans_no_route() -> None:
     config = LaunchConfig(scenario=SCAFFOLD, transport="memory", max_steps=200, seed=3)
-    direct = launch(config, policy)
+    direct = launch(config, load_policy("default"))  # what `--policy default` loads with `--route direct`
     assert direct.route == "direct" and direct.hops is None
     assert not {"HopClosed", "RouteUpdate"} & direct.messages["by_kind"].keys()
 
