@@ -419,7 +419,7 @@ class RouteUpdate(Message):
     entries: RouteEntries
 
 
-MAX_REGION = 32  # MMs of one region gather: a hop's section is its two MMs and their 6-neighbours (12 at most)
+MAX_REGION = 36  # MMs of one region gather: a hop's section, at most the 3 x 3 x 4 boxes round the hop
 
 
 @register

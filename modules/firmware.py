@@ -126,7 +126,7 @@ class Catom:
     ``query_limits`` bound the queries it answers (see ``query_budget``); ``retry`` (default:
     ``RetrySettings(reply_timeout=reply_timeout)``): its timeouts and attempts. ``route``: the run's route
     setup, if it has one (the mover follows its plan; the planner's Catom plays the route planner over
-    ``route_hops``, the hop graph of the structure as built).
+    ``route_hops``, the hop graph of the structure as built, which the mover holds too as its plan's model).
     """
 
     def __init__(
@@ -145,6 +145,7 @@ class Catom:
     ) -> None:
         self.retry = retry or RetrySettings(reply_timeout=reply_timeout)
         self.route = route
+        self.route_hops = route_hops  # the planner's model, held by the route planner and the mover
         self.policy = policy
         self.query_budget = QueryBudget(query_limits)
         self.memory = ReportMemory() if remember_reports else None

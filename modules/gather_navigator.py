@@ -87,7 +87,6 @@ from ..messaging import (
 from ..messaging.wire import MAX_U16, Record
 from ..planner.astar import MoverSuccessors, astar
 from ..planner.gather_graph import GatheredGraph
-from ..planner.mm_graph import mm_neighbours
 from ..planner.route_plan import RouteProgress
 from ..sim.faults import Fault, fault_from_json, fault_to_json
 from ..sim.lattice import Cell, Grid, neighbour
@@ -468,9 +467,10 @@ class GatherPilot(_Pilot):
     """``gather-astar`` and ``local-repair`` (``settings.method``): gather, plan, move, gather again on a denial.
 
     With ``gather_region="section"`` and a route plan handed over before the run (``Catom.route``), it
-    goes hop by hop: it gathers the hop's section only (the two MMs of the hop and their 6-neighbours,
-    a ``RegionGatherRequest``), plans to the hop's local goal on that picture, and on arriving in the
-    next MM of the plan (as the learned firmware counts it, ``RouteProgress``) gathers the next section.
+    goes hop by hop: it gathers the hop's section only (``HopGraph.section``: the two MMs of the hop and
+    their 6-neighbours, all the MMs round a box beside the structure; a ``RegionGatherRequest``), plans
+    to the hop's local goal on that picture, and on arriving in the next MM of the plan (as the learned
+    firmware counts it, ``RouteProgress``) gathers the next section.
     """
 
     def __init__(self, catom: Catom, goal: Cell, max_steps: int, settings: PilotSettings) -> None:
@@ -514,9 +514,8 @@ class GatherPilot(_Pilot):
         """The region of the hop it makes now (None: the whole structure)."""
         if self.hops is None:
             return None
-        here, into = self.hops.link
-        mms = {here, into, *mm_neighbours(here), *mm_neighbours(into)}
-        return (self.hops.plan.first_seed, tuple(sorted(mms)))
+        assert self.catom.route_hops is not None  # handed to the mover with its plan
+        return (self.hops.plan.first_seed, self.catom.route_hops.section(*self.hops.link))
 
     def _gathered(self, records: list[Record], replace: bool, asked: list[Cell]) -> None:
         if not self._gathering or self.outcome is not None:

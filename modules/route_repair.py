@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 from ..messaging import DropReason, HopClosed, RouteUpdate
 from ..planner.mm_route import HopGraph, NoRouteError
 from ..planner.route_plan import Hop, Link, RoutePlan, RouteSettings, plan_route
+from ..sim.lattice import Cell
 from ..sim.motion_graph import MotionGraph
 from ..sim.scaffold import MMCoord
 from ..sim.scenarios import get_scenario
@@ -83,6 +84,15 @@ class RoutePlanner:
     setup: RouteSetup
     closed: set[Link] = field(default_factory=set)
     answered: dict[int, RouteUpdate] = field(default_factory=dict)  # by HopClosed seq, to answer a repeat alike
+    followed: RoutePlan | None = None  # the plan the mover follows: the setup's, then the last one sent
+
+    def start_in(self, here: MMCoord) -> Cell | None:
+        """Where a repair from box ``here`` starts: the MM's entry cell, or for a box beside the structure (the
+        planned corridor path may cut through the free space) the cell the plan followed aims at there."""
+        if here in self.hops.hops:
+            return self.hops.entry(here)
+        plan = self.followed or self.setup.plan
+        return next((hop.cells[0] for hop in plan.hops if hop.mm == here), None)
 
     def on_hop_closed(self, msg: HopClosed, drop: Any) -> None:
         """Answer the mover with a route from ``msg.here`` avoiding every hop reported closed."""
@@ -94,19 +104,16 @@ class RoutePlanner:
             drop(DropReason.DUPLICATE)
             self.endpoint.send(again)
             return
-        if msg.here not in self.hops.hops or msg.here == msg.into:
-            drop(DropReason.CONTRADICTS)  # the plan's model has no such MM to route from (``into`` may be a box
-            return  # beside the structure: the planned corridor path may cut through the free space)
+        start = self.start_in(msg.here)
+        if start is None or msg.here == msg.into:
+            drop(DropReason.CONTRADICTS)  # no such MM in the plan's model, nor a box of the plan followed
+            return
         self.closed.add((msg.here, msg.into))
         try:
-            plan = plan_route(
-                self.hops,
-                self.hops.entry(msg.here),
-                self.setup.plan.goal,
-                closed=self.closed,
-                alternatives=self.setup.settings.alternatives,
-            )
+            goal, alternatives = self.setup.plan.goal, self.setup.settings.alternatives
+            plan = plan_route(self.hops, start, goal, closed=self.closed, alternatives=alternatives)
             entries = plan_entries(plan)
+            self.followed = plan
         except NoRouteError:
             entries = ()
         reply = RouteUpdate(msg.seq, msg.here, entries, **self.endpoint.envelope(msg.sender))

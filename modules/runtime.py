@@ -62,7 +62,11 @@ class Host:
         self.transport = transport
         self.retry = retry or RetrySettings(reply_timeout=reply_timeout)
         ids = sorted(ids)
-        hops = hop_graph_of(route_scenario) if route is not None and route_scenario and route.planner in ids else None
+        hops = (
+            hop_graph_of(route_scenario)
+            if route is not None and route_scenario and {route.planner, route.mover} & set(ids)
+            else None
+        )
         self.catoms = [
             Catom(transport, node, policy, clock, pilot=pilot, retry=self.retry, route=route, route_hops=hops) for node in ids
         ]

@@ -19,6 +19,7 @@ import math
 from collections import deque
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
+from itertools import product
 from typing import ClassVar
 
 from ..sim.lattice import Cell
@@ -134,6 +135,21 @@ class HopGraph:
             path.append(previous[path[-1]])
         return path[::-1]
 
+    def section(self, here: MMCoord, into: MMCoord) -> tuple[MMCoord, ...]:
+        """The boxes whose Catoms a hop from ``here`` into ``into`` moves along (a per-hop gather's region), sorted.
+
+        The two boxes and their 6-neighbours; a box beside the structure (the planned path may cut through
+        the free space) holds no MM, and the Catoms the mover pivots on there are those of the MMs all round
+        it (diagonal ones too): its 26-neighbours that are MMs. At most the 3 x 3 x 4 boxes round the hop.
+        """
+        boxes = {here, into, *mm_neighbours(here), *mm_neighbours(into)}
+        for box in (here, into):
+            if box not in self.scaffold.meta_modules:
+                x, y, z = box
+                around = product((x - 1, x, x + 1), (y - 1, y, y + 1), (z - 1, z, z + 1))
+                boxes.update(mm for mm in around if mm in self.scaffold.meta_modules)
+        return tuple(sorted(boxes))
+
     def corridor(self, route: Sequence[MMCoord]) -> frozenset[MMCoord]:
         """The route's MMs and their 6-neighbours: where the planned cell path may run (with the free space outside)."""
         return frozenset(route).union(*(mm_neighbours(mm) for mm in route))
@@ -146,8 +162,8 @@ class HopGraph:
         scaffold-4x4x4 and -5x5x5 it is 1.002-1.003 times the optimum; the entry cells alone: 1.20-1.25).
         """
         route = self.route(self.mm_of(start), self.mm_of(goal), closed)
-        avoid = {into for _, into in closed} - {self.scaffold.mm_of_cell(start), self.scaffold.mm_of_cell(goal)}
-        path = _section_path(self.scaffold, self.graph, self.corridor(route) - avoid, start, goal)
+        avoid = frozenset({into for _, into in closed} - {self.scaffold.mm_of_cell(start), self.scaffold.mm_of_cell(goal)})
+        path = _section_path(self.scaffold, self.graph, self.corridor(route) - avoid, start, goal, avoid)
         if path is None:
             raise NoRouteError("no lone-Catom path from {},{},{} to {},{},{} along its route".format(*start, *goal))
         return path
@@ -215,18 +231,25 @@ def _section_distance(
 
 
 def _section_path(
-    scaffold: Scaffold, graph: MotionGraph, section: frozenset[MMCoord], source: Cell, target: Cell
+    scaffold: Scaffold,
+    graph: MotionGraph,
+    section: frozenset[MMCoord],
+    source: Cell,
+    target: Cell,
+    avoid: frozenset[MMCoord] = frozenset(),
 ) -> list[Cell] | None:
     """A shortest fault-free cell path from ``source`` to ``target`` through the section's boxes and the free space (BFS).
 
-    Ties go to the successor found first, so the same pair always gives the same path.
+    The free space is that of the boxes beside the structure, but the ``avoid`` ones (boxes a closed hop led
+    into: a route repair must not plan through them either). Ties go to the successor found first, so the
+    same pair always gives the same path.
     """
     tiling = scaffold.tiling
     succ = graph.mask([]).successors
 
     def inside(cell: Cell) -> bool:
         mm = tiling.coord_of(cell)
-        return mm in section or mm not in scaffold.meta_modules
+        return mm in section or (mm not in scaffold.meta_modules and mm not in avoid)
 
     start, goal = graph.index[source], graph.index[target]
     previous = {start: start}

@@ -73,11 +73,6 @@ def test_direct_stays_the_default_and_plans_no_route(policy: NumpyPolicy) -> Non
     assert not {"HopClosed", "RouteUpdate"} & direct.messages["by_kind"].keys()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 30 open: local goals on the corridor path may lie in boxes beside the structure, which the "
-    "route planner cannot route from yet (its HopClosed is dropped as contradicts)",
-)
 def test_a_closed_hop_is_retried_through_other_cells_then_repaired_by_the_route_planner(
     policy: NumpyPolicy, env: NavigationEnv
 ) -> None:
@@ -98,11 +93,6 @@ def test_a_closed_hop_is_retried_through_other_cells_then_repaired_by_the_route_
     assert counts(zenoh) == counts(memory)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 30 open: the corridor path's local goals may lie in boxes beside the structure, which the "
-    "route repair and the per-section gather do not cover yet",
-)
 def test_the_route_planner_avoids_every_hop_reported_closed_and_answers_a_repeat_alike() -> None:
     hops = hop_graph_of(SCAFFOLD)
     mms = sorted(hops.hops)
@@ -126,6 +116,40 @@ def test_the_route_planner_avoids_every_hop_reported_closed_and_answers_a_repeat
     assert repaired.goal == goal and repaired.origin == closed[0] and closed not in repaired.links
 
 
+def test_the_route_planner_repairs_from_a_box_beside_the_structure_and_plans_round_the_closed_box() -> None:
+    """The corridor path of this pair cuts through the free space beside the structure: a hop closed there is
+    repaired from the cell the plan aimed at in that box, and the new plan enters neither the closed box nor
+    any cell of it."""
+    hops = hop_graph_of(SCAFFOLD)
+    mms = sorted(hops.hops)
+    plan = plan_route(hops, hops.entry(mms[0]), hops.entry(mms[-1]))
+    beside = [k for k, hop in enumerate(plan.hops[:-1]) if hop.mm not in hops.scaffold.meta_modules]
+    assert beside, "the pair's planned path no longer leaves the structure: pick another"
+    k = beside[0]
+    here, into = plan.hops[k].mm, plan.hops[k + 1].mm
+    transport = MemoryTransport("route-beside")
+    inbox: list = []
+    transport.endpoint(641, inbox.append)
+    planner = RoutePlanner(transport.endpoint(1, lambda msg: None), hops, RouteSetup(mover=641, planner=1, plan=plan))
+    drops: list[DropReason] = []
+    planner.on_hop_closed(HopClosed(3, here, into, run="route-beside", sender=641, receiver=1), drops.append)
+    transport.run_until_idle()
+    assert drops == [] and len(inbox) == 1 and inbox[0].entries
+    repaired = plan_of_entries(inbox[0].origin, inbox[0].entries, plan.first_seed)
+    assert repaired.origin == here and repaired.goal == plan.goal
+    path = hops.planned_path(plan.hops[k].cells[0], plan.goal, planner.closed)
+    assert into not in {hop.mm for hop in repaired.hops} and into not in {hops.scaffold.mm_of_cell(c) for c in path}
+
+
+def test_a_hop_section_beside_the_structure_holds_the_mms_all_round_its_boxes() -> None:
+    """A gather per section must reach the Catoms the mover pivots on beside the structure: diagonal MMs too."""
+    hops = hop_graph_of(SCAFFOLD)
+    inside = hops.section((1, 1, 1), (1, 1, 2))
+    assert len(inside) == 12 and (2, 2, 2) not in inside  # two MMs and their 6-neighbours, no diagonal one
+    beside = hops.section((1, -1, 0), (2, -1, 0))  # both boxes beside the structure (y = -1)
+    assert {(1, 0, 1), (2, 0, 1), (1, 0, 0), (2, 0, 0)} <= set(beside) and len(beside) <= 36
+
+
 def test_a_route_plan_survives_json_and_the_wire() -> None:
     hops = hop_graph_of(SCAFFOLD)
     mms = sorted(hops.hops)
@@ -145,11 +169,6 @@ def test_route_settings_out_of_range_are_refused(field: str, value: float) -> No
         RouteSettings(**{field: value})
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 30 open: the corridor path's local goals may lie in boxes beside the structure, which the "
-    "route repair and the per-section gather do not cover yet",
-)
 def test_a_gather_per_section_counts_the_same_in_memory_and_over_zenoh(policy: NumpyPolicy) -> None:
     """The gather baseline hop by hop: only region gathers, aggregated, so the count does not depend on arrival order."""
     pilot = PilotSettings("gather-astar", gather_region="section")
