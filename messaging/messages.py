@@ -371,10 +371,8 @@ class CoordinateBack(Message):
     step: StepField
 
 
-MAX_ROUTE_ENTRIES = 4096  # (MM, cell, motions) entries of one route: a few cells per hop across a large scaffold
-RouteEntries = Annotated[
-    tuple[tuple[Cell, Cell, int], ...], wire.ListOf(wire.Struct(wire.CELL, wire.CELL, wire.U16), MAX_ROUTE_ENTRIES)
-]
+MAX_ROUTE_ENTRIES = 4096  # (MM, local goal) entries of one route: one per hop across a large scaffold
+RouteEntries = Annotated[tuple[tuple[Cell, Cell], ...], wire.ListOf(wire.Struct(wire.CELL, wire.CELL), MAX_ROUTE_ENTRIES)]
 
 
 MAX_POSITIONS = 4096  # longest Positions: every unit Catom of a large reconfiguration
@@ -408,9 +406,8 @@ class MotionReport(Message):
 @register
 @dataclass(frozen=True, slots=True)
 class RouteUpdate(Message):
-    """The route planner's answer to ``HopClosed`` ``seq``: the new plan from MM ``origin`` as ``(mm, cell, motions)``
-    entries, consecutive entries of one MM being one hop's cells to try (its entry cell first, the goal alone on
-    the last hop); no entries: no route avoids the hops reported closed."""
+    """The route planner's answer to ``HopClosed`` ``seq``: the new plan from box ``origin`` as ``(mm, local goal)``
+    entries, one per hop (the goal on the last); no entries: no route avoids the hops reported closed."""
 
     KIND = 28
     TRAFFIC = Traffic.MODULE

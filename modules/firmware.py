@@ -43,7 +43,8 @@ repeated answer it has already acted on is dropped as ``DUPLICATE``.
 Hop by hop (``route``, a :class:`~catomnav.modules.route_repair.RouteSetup` handed over before the
 run): the mover's navigator aims at the local goals of its plan, and a hop it finds closed is sent to
 the route planner's Catom as a ``HopClosed`` (again after ``reply_timeout``, ``query_attempts`` in
-all); the ``RouteUpdate`` that answers it is the plan it follows from there (none: it stops). The
+all); the ``RouteUpdate`` that answers it is the plan it follows from there (none: it stops). Once its
+``repairs`` are used up it goes on without, towards the next local goal, as the evaluation does. The
 planner's Catom answers with its :class:`~catomnav.modules.route_repair.RoutePlanner`.
 
 Every Catom also relays gathers (``GatherRequest``/``GatherReply``, see ``gather_navigator``), and a
@@ -341,7 +342,7 @@ class Catom:
                 )
                 settings = None if route is None else route.settings
                 self.navigator = Navigator(
-                    self.policy, self.cell, msg.goal, msg.max_steps, route=plan, route_settings=settings
+                    self.policy, self.cell, msg.goal, msg.max_steps, route=plan, route_settings=settings, hops=self.route_hops
                 )
                 self._next_decision()
 
@@ -445,8 +446,11 @@ class Catom:
     def _decide(self, view: LocalView) -> None:
         assert self.navigator is not None
         motion = self.navigator.decide(view)
-        if motion is None and self.navigator.closed is not None and self._report_closed(self.navigator.closed):
-            return
+        if motion is None and self.navigator.closed is not None:
+            if self._report_closed(self.navigator.closed):
+                return
+            self.navigator.carry_on()  # no repair to ask for: on to the next local goal, as the evaluation goes
+            motion = self.navigator.decide(view)
         if motion is None:
             self._stop()
             return

@@ -477,9 +477,11 @@ class GatherPilot(_Pilot):
         super().__init__(catom, goal, max_steps)
         assert catom.grid is not None
         self.settings = settings
-        route = catom.route
-        section = settings.gather_region == "section" and route is not None and route.mover == catom.node_id
-        self.hops = RouteProgress(route.plan) if section and route is not None and route.plan.goal == goal else None
+        route, hops, cell = catom.route, catom.route_hops, catom.cell
+        self.hops: RouteProgress | None = None
+        if settings.gather_region == "section" and route is not None and hops is not None and cell is not None:
+            if route.mover == catom.node_id and route.plan.goal == goal:
+                self.hops = RouteProgress(route.plan, hops, cell)
         complete = settings.gather_radius is None and self.hops is None
         self.graph = GatheredGraph(catom.grid, catom.node_id, complete=complete)
         self.route: list[Motion] = []
@@ -514,8 +516,7 @@ class GatherPilot(_Pilot):
         """The region of the hop it makes now (None: the whole structure)."""
         if self.hops is None:
             return None
-        assert self.catom.route_hops is not None  # handed to the mover with its plan
-        return (self.hops.plan.first_seed, self.catom.route_hops.section(*self.hops.link))
+        return (self.hops.plan.first_seed, self.hops.hops.section(*self.hops.link))
 
     def _gathered(self, records: list[Record], replace: bool, asked: list[Cell]) -> None:
         if not self._gathering or self.outcome is not None:
@@ -543,7 +544,7 @@ class GatherPilot(_Pilot):
     def _moved(self, cell: Cell) -> None:
         self.graph.visit(cell, self.catom.contacts)
         self.route.pop(0)
-        if self.hops is not None and self.hops.moved(cell, self.steps):
+        if self.hops is not None and self.hops.advance(cell):
             self.route, self._new_hop = [], True  # the next hop: its section's picture
 
     def _refused(self, motion: Motion) -> None:

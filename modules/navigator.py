@@ -7,11 +7,12 @@ over the same :class:`~catomnav.sim.navigation_memory.NavigationMemory`. No mess
 firmware builds the view from its neighbours' replies and carries the decision out.
 
 With a route (a :class:`~catomnav.planner.route_plan.RouteProgress` over the plan handed over before
-the run) the question is put towards the current local goal instead of the goal, and the local goal
-moves on as the evaluation's ``run_episode`` moves it: when the Catom's own cell is in a later hop's
-MM. A local goal not reached within its patience (:class:`~catomnav.planner.route_plan.RouteSettings`)
-gives way to the hop's next cell; when the hop has none left, the navigator says which hop is closed
-(:attr:`Navigator.closed`) and waits for a new plan (:meth:`Navigator.follow`).
+the run, and the hop graph of the structure as built that comes with it) the question is put towards
+the current local goal instead of the goal, and the local goal moves on as the evaluation's
+``run_episode`` moves it (the same ``HopPlan``, told of every attempt as the environment tells it):
+when the Catom's own cell is in a later hop's box, or, past the hop's budget, to another cell of the
+box. When the hop has none left, the navigator says which hop is closed (:attr:`Navigator.closed`)
+and waits for a new plan (:meth:`Navigator.follow`) or goes on without (:meth:`Navigator.carry_on`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
+from ..planner.mm_route import HopGraph
 from ..planner.route_plan import Link, RoutePlan, RouteProgress, RouteSettings
 from ..sim.lattice import Cell
 from ..sim.local_view import BelievedMotion, LocalView
@@ -50,13 +52,16 @@ class Navigator:
         allowed: Collection[Cell] | None = None,
         route: RoutePlan | None = None,
         route_settings: RouteSettings | None = None,
+        hops: HopGraph | None = None,
     ) -> None:
         self.policy = policy
         self.allowed = allowed  # None: anywhere; else only motions into these cells are offered
         self.observer = Observer(policy.layout.name)
         self.rules = motion_rules(rule)
         self.goal = goal
-        self.route = None if route is None else RouteProgress(route, route_settings)
+        if route is not None and hops is None:
+            raise ValueError("a route plan comes with the hop graph it was planned on")
+        self.route = None if route is None or hops is None else RouteProgress(route, hops, start, route_settings)
         self.memory = NavigationMemory(start, goal if self.route is None else self.route.local_goal)
         self.max_steps = max_steps
 
@@ -73,10 +78,8 @@ class Navigator:
     def decide(self, view: LocalView) -> BelievedMotion | None:
         """The motion the policy picks in ``view`` (of the Catom's current cell), or None when no choice is left
         or the hop is closed (then :attr:`closed` names it)."""
-        if self.route is not None:
-            if not self.route.patient(self.memory.steps):
-                return None
-            self.memory.goal = self.route.local_goal
+        if self.route is not None and self.route.closed is not None:
+            return None
         believed = view.believed_motions(self.rules)
         if self.allowed is not None:
             believed = [m for m in believed if m.target in self.allowed]
@@ -94,13 +97,20 @@ class Navigator:
     def follow(self, plan: RoutePlan) -> None:
         """Follow a new plan (the route planner's repair) from its first hop."""
         assert self.route is not None
-        self.route.follow(plan, self.memory.steps)
+        self.route.follow(plan, self.memory.cell)
         self.memory.goal = self.route.local_goal
+
+    def carry_on(self) -> None:
+        """Go on without a repair, towards the local goal after the closed hop (as the evaluation does)."""
+        assert self.route is not None
+        self.route.carry_on()
 
     def moved(self, cell: Cell) -> None:
         self.memory.moved(cell)
-        if self.route is not None and self.route.moved(cell, self.memory.steps):
+        if self.route is not None and self.route.moved(cell):
             self.memory.goal = self.route.local_goal
 
     def refused(self, target: Cell) -> None:
         self.memory.refused(target)
+        if self.route is not None and self.route.refused(self.memory.cell):
+            self.memory.goal = self.route.local_goal

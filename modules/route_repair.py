@@ -4,12 +4,14 @@ With ``--route mm`` the launcher hands the mobile Catom its :class:`~catomnav.pl
 before the run (as the reconfiguration hands its roles the max-flow plan), and one static Catom, the
 route planner (the live Catom of lowest id other than the mover), holds the planner's model of the
 structure: the :class:`~catomnav.planner.mm_route.HopGraph` of the scaffold as built, without its
-faults, which nobody knows. When a fault closes a hop (every cell of the next MM it tried failed,
-see :class:`~catomnav.planner.route_plan.RouteSettings`), the mover sends the planner a ``HopClosed``; the planner adds that
-link to the ones it knows closed and answers with a ``RouteUpdate``: a plan from the MM the mover is
-in avoiding all of them, or none when no route is left. Both are counted module-to-module
-messages (one each: the relaying through the structure between the two is not modelled, as for
-the traffic lights' messages). A repeated ``HopClosed`` (its answer was lost) gets the same answer again.
+faults, which nobody knows. The mover holds it too, as its plan's model: for each hop's budget and
+the other cells of a box to try, the evaluation's rule (:class:`~catomnav.planner.route_plan.RouteProgress`).
+When a fault closes a hop (its local goal and every other cell tried past their budget), the mover
+sends the planner a ``HopClosed``; the planner adds that link to the ones it knows closed and answers
+with a ``RouteUpdate``: a plan from the box the mover is in (which may lie beside the structure)
+avoiding all of them, or none when no route is left. Both are counted module-to-module messages (one
+each: the relaying through the structure between the two is not modelled, as for the traffic lights'
+messages). A repeated ``HopClosed`` (its answer was lost) gets the same answer again.
 """
 
 from __future__ import annotations
@@ -40,39 +42,22 @@ class RouteSetup:
     settings: RouteSettings = RouteSettings()
 
     def to_json(self) -> dict[str, Any]:
-        s = self.settings
-        return {
-            "mover": self.mover,
-            "planner": self.planner,
-            "plan": self.plan.to_json(),
-            "settings": [s.alternatives, s.patience_slack, s.patience_per_motion, s.repairs],
-        }
+        return {"mover": self.mover, "planner": self.planner, "plan": self.plan.to_json(), "settings": self.settings.to_json()}
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> RouteSetup:
-        a, slack, per_motion, repairs = data["settings"]
-        return cls(
-            int(data["mover"]),
-            int(data["planner"]),
-            RoutePlan.from_json(data["plan"]),
-            RouteSettings(a, slack, per_motion, repairs),
-        )
+        plan, settings = RoutePlan.from_json(data["plan"]), RouteSettings.from_json(data["settings"])
+        return cls(int(data["mover"]), int(data["planner"]), plan, settings)
 
 
-def plan_entries(plan: RoutePlan) -> tuple[tuple[MMCoord, MMCoord, int], ...]:
-    """A plan's hops as ``RouteUpdate`` entries: one ``(mm, cell, motions)`` per cell to try."""
-    return tuple((hop.mm, cell, hop.motions) for hop in plan.hops for cell in hop.cells)
+def plan_entries(plan: RoutePlan) -> tuple[tuple[MMCoord, Cell], ...]:
+    """A plan's hops as ``RouteUpdate`` entries: one ``(mm, local goal)`` per hop."""
+    return tuple((hop.mm, hop.cell) for hop in plan.hops)
 
 
-def plan_of_entries(origin: MMCoord, entries: tuple[tuple[MMCoord, MMCoord, int], ...], first_seed: MMCoord) -> RoutePlan:
+def plan_of_entries(origin: MMCoord, entries: tuple[tuple[MMCoord, Cell], ...], first_seed: Cell) -> RoutePlan:
     """The inverse of :func:`plan_entries` (``ValueError`` if the entries make no plan)."""
-    hops: list[Hop] = []
-    for mm, cell, motions in entries:
-        if hops and hops[-1].mm == mm:
-            hops[-1] = Hop(mm, (*hops[-1].cells, cell), hops[-1].motions)
-        else:
-            hops.append(Hop(mm, (cell,), motions))
-    return RoutePlan(origin, tuple(hops), first_seed)
+    return RoutePlan(origin, tuple(Hop(mm, cell) for mm, cell in entries), first_seed)
 
 
 @dataclass
@@ -92,7 +77,7 @@ class RoutePlanner:
         if here in self.hops.hops:
             return self.hops.entry(here)
         plan = self.followed or self.setup.plan
-        return next((hop.cells[0] for hop in plan.hops if hop.mm == here), None)
+        return next((hop.cell for hop in plan.hops if hop.mm == here), None)
 
     def on_hop_closed(self, msg: HopClosed, drop: Any) -> None:
         """Answer the mover with a route from ``msg.here`` avoiding every hop reported closed."""
@@ -110,8 +95,7 @@ class RoutePlanner:
             return
         self.closed.add((msg.here, msg.into))
         try:
-            goal, alternatives = self.setup.plan.goal, self.setup.settings.alternatives
-            plan = plan_route(self.hops, start, goal, closed=self.closed, alternatives=alternatives)
+            plan = plan_route(self.hops, start, self.setup.plan.goal, closed=self.closed)
             entries = plan_entries(plan)
             self.followed = plan
         except NoRouteError:

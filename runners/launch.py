@@ -491,7 +491,7 @@ def route_setup(episode: Episode, config: LaunchConfig) -> RouteSetup:
     scenario = episode.scenario
     hops = hop_graph_of(scenario.name)
     assert episode.start is not None
-    plan = plan_route(hops, episode.start, episode.goal, alternatives=config.route_settings.alternatives)
+    plan = plan_route(hops, episode.start, episode.goal)
     dead = {f.module for f in episode.faults if isinstance(f, DeadModule)}
     planner = min(m for m in episode.world().ids if m != scenario.mover and m not in dead)
     return RouteSetup(scenario.mover, planner, plan, config.route_settings)

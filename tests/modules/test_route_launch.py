@@ -10,6 +10,7 @@ import pytest
 from catomnav.messaging import DropReason, HopClosed, MemoryTransport, RouteUpdate
 from catomnav.modules.gather_navigator import PilotSettings
 from catomnav.modules.route_repair import RoutePlanner, RouteSetup, hop_graph_of, plan_entries, plan_of_entries
+from catomnav.planner.mm_route import RetryConfig
 from catomnav.planner.route_plan import RoutePlan, RouteSettings, plan_route
 from catomnav.policies.evaluation import PolicyAgent, episode_options, run_episode
 from catomnav.policies.numpy_policy import NumpyPolicy, load_policy
@@ -66,6 +67,33 @@ def test_the_firmware_makes_the_hops_of_the_evaluation(policy: NumpyPolicy, env:
         assert result.path == [tuple(c) for c in expected["path"]] and result.success == expected["success"]
 
 
+def test_with_a_fault_on_a_local_goal_the_firmware_makes_the_retries_of_the_evaluation(
+    policy: NumpyPolicy, env: NavigationEnv
+) -> None:
+    """A faulty cell on a local goal and a budget of the planned motions alone: the evaluation retries through other
+    cells of the box (``hop_retries``), and the distributed mover, following the same ``HopPlan`` over its plan (no
+    repair asked, as the evaluation asks none), takes exactly the same path."""
+    retry = RetryConfig(budget_factor=1.0, budget_extra=0, alternatives=3)
+    router = replace(hop_graph_of(SCAFFOLD), retry=retry)
+    config = LaunchConfig(
+        scenario=SCAFFOLD, transport="memory", route="mm", max_steps=200, route_settings=RouteSettings(retry, repairs=0)
+    )
+    rng = np.random.default_rng(11)
+    retries = []
+    for k in range(6):
+        goal = env.goals[int(rng.integers(len(env.goals)))]
+        options = episode_options(env, goal, rng)
+        plan = plan_route(router, options["start"], goal)
+        if len(plan.hops) < 3:
+            continue
+        fault = FaultyCell(plan.hops[1].cell)
+        expected = run_episode(PolicyAgent(policy), env, {**options, "faults": [fault]}, seed=k, router=router)
+        result = launch(config, policy, Episode(env.scenario, goal, (fault,), (), tuple(options["start"])))
+        assert result.path == [tuple(c) for c in expected["path"]] and result.success == expected["success"]
+        retries.append(expected["hop_retries"])
+    assert sum(r > 0 for r in retries) >= 2, f"too few of these episodes retried a local goal: {retries}"
+
+
 def test_direct_stays_the_default_and_plans_no_route(policy: NumpyPolicy) -> None:
     config = LaunchConfig(scenario=SCAFFOLD, transport="memory", max_steps=200, seed=3)
     direct = launch(config, policy)
@@ -76,14 +104,16 @@ def test_direct_stays_the_default_and_plans_no_route(policy: NumpyPolicy) -> Non
 def test_a_closed_hop_is_retried_through_other_cells_then_repaired_by_the_route_planner(
     policy: NumpyPolicy, env: NavigationEnv
 ) -> None:
-    """A fault on the first local goal, and a patience of one attempt per local goal: every cell of the hop is
-    tried, the hop is reported closed, and the planner's new route avoids it; the same counts over Zenoh."""
+    """Every cell of the first hop's box faulty, and a budget of the planned motions alone: the local goal and
+    one other cell are tried, the hop is reported closed, and the planner's new route avoids it; the same
+    counts over Zenoh."""
     hops = hop_graph_of(SCAFFOLD)
     start, goal = env.goals[0], env.goals[-1]
     plan = plan_route(hops, start, goal)
     assert len(plan.hops) > 2
-    episode = Episode(env.scenario, goal, (FaultyCell(plan.hops[0].cells[0]),), (), start)
-    settings = RouteSettings(patience_slack=1, patience_per_motion=0.0, repairs=2)
+    box = [c for c in hops.graph.nodes if hops.scaffold.mm_of_cell(c) == plan.hops[0].mm]
+    episode = Episode(env.scenario, goal, tuple(FaultyCell(c) for c in box), (), start)
+    settings = RouteSettings(RetryConfig(budget_factor=1.0, budget_extra=0, alternatives=1), repairs=2)
     config = LaunchConfig(scenario=SCAFFOLD, transport="memory", route="mm", max_steps=200, route_settings=settings)
     memory = launch(config, policy, episode)
     by_kind = memory.messages["by_kind"]
@@ -137,7 +167,7 @@ def test_the_route_planner_repairs_from_a_box_beside_the_structure_and_plans_rou
     assert drops == [] and len(inbox) == 1 and inbox[0].entries
     repaired = plan_of_entries(inbox[0].origin, inbox[0].entries, plan.first_seed)
     assert repaired.origin == here and repaired.goal == plan.goal
-    path = hops.planned_path(plan.hops[k].cells[0], plan.goal, planner.closed)
+    path = hops.planned_path(plan.hops[k].cell, plan.goal, planner.closed)
     assert into not in {hop.mm for hop in repaired.hops} and into not in {hops.scaffold.mm_of_cell(c) for c in path}
 
 
@@ -153,20 +183,18 @@ def test_a_hop_section_beside_the_structure_holds_the_mms_all_round_its_boxes() 
 def test_a_route_plan_survives_json_and_the_wire() -> None:
     hops = hop_graph_of(SCAFFOLD)
     mms = sorted(hops.hops)
-    plan = plan_route(hops, hops.entry(mms[0]), hops.entry(mms[-1]), alternatives=3)
+    plan = plan_route(hops, hops.entry(mms[0]), hops.entry(mms[-1]))
     assert RoutePlan.from_json(plan.to_json()) == plan
     assert plan_of_entries(plan.origin, plan_entries(plan), plan.first_seed) == plan
-    setup = RouteSetup(641, 1, plan, RouteSettings(alternatives=3, patience_slack=5, patience_per_motion=2.5, repairs=4))
+    setup = RouteSetup(641, 1, plan, RouteSettings(RetryConfig(budget_factor=2.5, budget_extra=5, alternatives=1), repairs=4))
     assert RouteSetup.from_json(setup.to_json()) == setup
-    assert all(len(hop.cells) == 4 for hop in plan.hops[:-1]) and plan.hops[-1].cells == (plan.goal,)
+    assert plan.local_goals == hops.local_goals(hops.entry(mms[0]), hops.entry(mms[-1])) and plan.hops[-1].cell == plan.goal
 
 
-@pytest.mark.parametrize(
-    "field, value", [("alternatives", -1), ("patience_slack", 0), ("patience_per_motion", float("nan")), ("repairs", 1001)]
-)
-def test_route_settings_out_of_range_are_refused(field: str, value: float) -> None:
-    with pytest.raises(ValueError, match="route"):
-        RouteSettings(**{field: value})
+@pytest.mark.parametrize("repairs", [-1, 1001])
+def test_route_repairs_out_of_range_are_refused(repairs: int) -> None:
+    with pytest.raises(ValueError, match="route repairs"):
+        RouteSettings(repairs=repairs)
 
 
 def test_a_gather_per_section_counts_the_same_in_memory_and_over_zenoh(policy: NumpyPolicy) -> None:

@@ -1,45 +1,60 @@
-"""``RouteProgress``: which local goal a Catom aims at along its plan, and when a hop counts as closed."""
+"""``RouteProgress``: the evaluation's ``HopPlan`` over a plan handed over, and the hop it finds closed."""
 
 from __future__ import annotations
 
-from catomnav.planner.route_plan import Hop, RoutePlan, RouteProgress, RouteSettings
-from catomnav.sim.scaffold import Tiling
+from dataclasses import replace
 
-SEED = (5, 6, 4)
-TILING = Tiling(SEED)
+import pytest
 
-
-def cell_in(mm: tuple[int, int, int]) -> tuple[int, int, int]:
-    cell = TILING.seed(mm)
-    assert TILING.coord_of(cell) == mm
-    return cell
+from catomnav.modules.route_repair import hop_graph_of
+from catomnav.planner.mm_route import HopGraph, RetryConfig
+from catomnav.planner.route_plan import RouteProgress, RouteSettings, plan_route
+from catomnav.sim.hop_plan import HopPlan
 
 
-def plan() -> RoutePlan:
-    b, c, d = (1, 0, 0), (2, 0, 0), (3, 0, 0)
-    hops = (Hop(b, (cell_in(b), (99, 0, 0), (98, 0, 0)), 4), Hop(c, (cell_in(c),), 2), Hop(d, ((50, 50, 50),), 3))
-    return RoutePlan((0, 0, 0), hops, SEED)
+@pytest.fixture(scope="module")
+def hops() -> HopGraph:
+    return hop_graph_of("scaffold-3x3x3")
 
 
-def test_a_hop_is_made_in_any_cell_of_a_later_mm_and_the_furthest_counts() -> None:
-    progress = RouteProgress(plan())
-    assert progress.local_goal == cell_in((1, 0, 0)) and progress.link == ((0, 0, 0), (1, 0, 0))
-    assert not progress.moved(cell_in((0, 0, 0)), 1)
-    assert progress.moved(cell_in((2, 0, 0)), 2)  # skipped (1, 0, 0): on to the last hop at once
-    assert progress.local_goal == (50, 50, 50) and progress.link == ((2, 0, 0), (3, 0, 0))
-    assert not progress.moved(cell_in((3, 0, 0)), 3), "the final goal's MM is not a hop made: the goal is"
+def test_a_hop_is_made_in_any_cell_of_a_later_box_as_the_evaluation_makes_it(hops: HopGraph) -> None:
+    start, goal = hops.entry((0, 0, 0)), hops.entry((2, 2, 2))
+    plan = plan_route(hops, start, goal)
+    progress, evaluation = RouteProgress(plan, hops, start), HopPlan(hops, start, goal)
+    assert plan.local_goals == evaluation.ahead and progress.local_goal == evaluation.local_goal
+    assert progress.link == (plan.origin, plan.hops[0].mm)
+    second = plan.hops[1].cell
+    assert progress.moved(second) and evaluation.advance(second)  # past both first hops at once
+    assert progress.local_goal == evaluation.local_goal == plan.hops[2].cell and progress.here == plan.hops[1].mm
+    assert not progress.moved(goal) or progress.local_goal == goal
 
 
-def test_a_local_goal_past_its_patience_gives_way_to_the_hops_next_cell_then_the_hop_is_closed() -> None:
-    progress = RouteProgress(plan(), RouteSettings(patience_slack=2, patience_per_motion=0.5))  # 4 attempts a cell
-    assert progress.patient(3) and progress.local_goal == cell_in((1, 0, 0))
-    assert progress.patient(4) and progress.local_goal == (99, 0, 0)
-    assert progress.patient(8) and progress.local_goal == (98, 0, 0)
-    assert not progress.patient(12) and progress.closed == ((0, 0, 0), (1, 0, 0))
-    progress.follow(RoutePlan((0, 0, 0), (Hop((0, 1, 0), ((1, 1, 1),), 1), Hop((3, 0, 0), ((50, 50, 50),), 1)), SEED), 12)
-    assert progress.closed is None and progress.local_goal == (1, 1, 1) and progress.patient(13)
+def test_past_its_budget_a_local_goal_gives_way_to_the_other_cells_of_its_box_then_the_hop_is_closed(
+    hops: HopGraph,
+) -> None:
+    start, goal = hops.entry((0, 0, 0)), hops.entry((2, 2, 2))
+    plan = plan_route(hops, start, goal)
+    retry = RetryConfig(budget_factor=1.0, budget_extra=0, alternatives=2)
+    progress = RouteProgress(plan, hops, start, RouteSettings(retry))
+    evaluation = HopPlan(replace(hops, retry=retry), start, goal)
+    link, seen = progress.link, []
+    while progress.closed is None:
+        changed = progress.refused(start)
+        assert changed == evaluation.attempted(start) and progress.local_goal == evaluation.local_goal
+        if changed:
+            seen.append(progress.local_goal)
+    assert progress.closed == link and progress.retries == evaluation.retries == 2
+    assert seen[-1] == plan.hops[1].cell, "the hop given up, the next local goal"
+    progress.carry_on()
+    assert progress.closed is None and progress.local_goal == plan.hops[1].cell
+    there = plan.hops[1].cell
+    repair = plan_route(hops, there, goal)  # a new plan from where the Catom is: followed from its first hop
+    progress.follow(repair, there)
+    assert progress.local_goal == repair.hops[0].cell and progress.here == repair.origin and progress.retries == 2
 
 
-def test_within_one_mm_there_is_no_hop_to_close() -> None:
-    progress = RouteProgress(RoutePlan((1, 0, 0), (Hop((1, 0, 0), ((7, 7, 7),), 0),), SEED), RouteSettings(patience_slack=1))
-    assert progress.patient(1000) and progress.closed is None
+def test_within_one_box_there_is_no_hop_to_close(hops: HopGraph) -> None:
+    start = hops.entry((1, 1, 1))
+    goal = next(c for c in hops.graph.nodes if hops.scaffold.mm_of_cell(c) == (1, 1, 1) and c != start)
+    progress = RouteProgress(plan_route(hops, start, goal), hops, start, RouteSettings(RetryConfig(1.0, 0, 0)))
+    assert not any(progress.refused(start) for _ in range(500)) and progress.closed is None
