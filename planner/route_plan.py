@@ -38,7 +38,7 @@ class Hop:
 
 @dataclass(frozen=True)
 class RoutePlan:
-    """The hops from ``origin`` (the MM the plan starts in) to the goal, the last hop's only cell; ``first_seed``
+    """The hops from ``origin`` (the box the plan starts in) to the goal, the last hop's cell; ``first_seed``
     places the tiling."""
 
     origin: MMCoord
