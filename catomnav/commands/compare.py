@@ -187,7 +187,7 @@ def config_of(args: argparse.Namespace) -> CompareConfig:
 def run(args: argparse.Namespace) -> int:
     config = config_of(args)
     with as_usage_error(PolicyFileError, LayoutMismatchError):
-        policy = load_policy(config.policy)
+        policy = load_policy(config.policy, config.route)
     try:
         with progress_bar() as progress:
             task = progress.add_task("comparing", total=None)

@@ -76,7 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     paths = args.policy or ["default"]
-    policies = [PolicyAgent(load_policy(p), name=p) for p in paths]
+    policies = [PolicyAgent(load_policy(p, args.route), name=p) for p in paths]
     env = NavigationEnv(args.scenario, start=args.start, layout=policies[0].policy.layout.name, max_steps=args.max_steps)
     router = None
     if args.route == "mm":
