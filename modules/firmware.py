@@ -43,7 +43,8 @@ repeated answer it has already acted on is dropped as ``DUPLICATE``.
 Hop by hop (``route``, a :class:`~catomnav.modules.route_repair.RouteSetup` handed over before the
 run): the mover's navigator aims at the local goals of its plan, and a hop it finds closed is sent to
 the route planner's Catom as a ``HopClosed`` (again after ``reply_timeout``, ``query_attempts`` in
-all); the ``RouteUpdate`` that answers it is the plan it follows from there (none: it stops). The
+all); the ``RouteUpdate`` that answers it is the plan it follows from there (none: it stops). Once its
+``repairs`` are used up it goes on without, towards the next local goal, as the evaluation does. The
 planner's Catom answers with its :class:`~catomnav.modules.route_repair.RoutePlanner`.
 
 Every Catom also relays gathers (``GatherRequest``/``GatherReply``, see ``gather_navigator``), and a
@@ -129,7 +130,7 @@ class Catom:
     ``RetrySettings(reply_timeout=reply_timeout)``): its timeouts and attempts. ``route``: the run's route
     setup, if it has one (the mover follows its plan, with the structure as designed, ``route_design``, for a
     policy that reads planned distances; the planner's Catom plays the route planner over ``route_hops``,
-    the hop graph of the structure as built).
+    the hop graph of the structure as built, which the mover holds too as its plan's model).
     """
 
     def __init__(
@@ -150,6 +151,7 @@ class Catom:
         self.retry = retry or RetrySettings(reply_timeout=reply_timeout)
         self.route = route
         self.route_design = route_design  # the designed structure of the mover's plan, built when it starts moving
+        self.route_hops = route_hops  # the planner's model, held by the route planner and the mover
         self.policy = policy
         self.query_budget = QueryBudget(query_limits)
         self.memory = ReportMemory() if remember_reports else None
@@ -346,7 +348,14 @@ class Catom:
                 settings = None if route is None else route.settings
                 designed = None if plan is None or self.route_design is None else PlannedDistance(self.route_design())
                 self.navigator = Navigator(
-                    self.policy, self.cell, msg.goal, msg.max_steps, route=plan, route_settings=settings, planned=designed
+                    self.policy,
+                    self.cell,
+                    msg.goal,
+                    msg.max_steps,
+                    route=plan,
+                    route_settings=settings,
+                    hops=self.route_hops,
+                    planned=designed,
                 )
                 self._next_decision()
 
@@ -450,8 +459,11 @@ class Catom:
     def _decide(self, view: LocalView) -> None:
         assert self.navigator is not None
         motion = self.navigator.decide(view)
-        if motion is None and self.navigator.closed is not None and self._report_closed(self.navigator.closed):
-            return
+        if motion is None and self.navigator.closed is not None:
+            if self._report_closed(self.navigator.closed):
+                return
+            self.navigator.carry_on()  # no repair to ask for: on to the next local goal, as the evaluation goes
+            motion = self.navigator.decide(view)
         if motion is None:
             self._stop()
             return

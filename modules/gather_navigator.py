@@ -87,7 +87,6 @@ from ..messaging import (
 from ..messaging.wire import MAX_U16, Record
 from ..planner.astar import MoverSuccessors, astar
 from ..planner.gather_graph import GatheredGraph
-from ..planner.mm_graph import mm_neighbours
 from ..planner.route_plan import RouteProgress
 from ..sim.faults import Fault, fault_from_json, fault_to_json
 from ..sim.lattice import Cell, Grid, neighbour
@@ -468,18 +467,21 @@ class GatherPilot(_Pilot):
     """``gather-astar`` and ``local-repair`` (``settings.method``): gather, plan, move, gather again on a denial.
 
     With ``gather_region="section"`` and a route plan handed over before the run (``Catom.route``), it
-    goes hop by hop: it gathers the hop's section only (the two MMs of the hop and their 6-neighbours,
-    a ``RegionGatherRequest``), plans to the hop's local goal on that picture, and on arriving in the
-    next MM of the plan (as the learned firmware counts it, ``RouteProgress``) gathers the next section.
+    goes hop by hop: it gathers the hop's section only (``HopGraph.section``: the two MMs of the hop and
+    their 6-neighbours, all the MMs round a box beside the structure; a ``RegionGatherRequest``), plans
+    to the hop's local goal on that picture, and on arriving in the next MM of the plan (as the learned
+    firmware counts it, ``RouteProgress``) gathers the next section.
     """
 
     def __init__(self, catom: Catom, goal: Cell, max_steps: int, settings: PilotSettings) -> None:
         super().__init__(catom, goal, max_steps)
         assert catom.grid is not None
         self.settings = settings
-        route = catom.route
-        section = settings.gather_region == "section" and route is not None and route.mover == catom.node_id
-        self.hops = RouteProgress(route.plan) if section and route is not None and route.plan.goal == goal else None
+        route, hops, cell = catom.route, catom.route_hops, catom.cell
+        self.hops: RouteProgress | None = None
+        if settings.gather_region == "section" and route is not None and hops is not None and cell is not None:
+            if route.mover == catom.node_id and route.plan.goal == goal:
+                self.hops = RouteProgress(route.plan, hops, cell)
         complete = settings.gather_radius is None and self.hops is None
         self.graph = GatheredGraph(catom.grid, catom.node_id, complete=complete)
         self.route: list[Motion] = []
@@ -514,9 +516,7 @@ class GatherPilot(_Pilot):
         """The region of the hop it makes now (None: the whole structure)."""
         if self.hops is None:
             return None
-        here, into = self.hops.link
-        mms = {here, into, *mm_neighbours(here), *mm_neighbours(into)}
-        return (self.hops.plan.first_seed, tuple(sorted(mms)))
+        return (self.hops.plan.first_seed, self.hops.hops.section(*self.hops.link))
 
     def _gathered(self, records: list[Record], replace: bool, asked: list[Cell]) -> None:
         if not self._gathering or self.outcome is not None:
@@ -544,7 +544,7 @@ class GatherPilot(_Pilot):
     def _moved(self, cell: Cell) -> None:
         self.graph.visit(cell, self.catom.contacts)
         self.route.pop(0)
-        if self.hops is not None and self.hops.moved(cell, self.steps):
+        if self.hops is not None and self.hops.advance(cell):
             self.route, self._new_hop = [], True  # the next hop: its section's picture
 
     def _refused(self, motion: Motion) -> None:

@@ -70,7 +70,11 @@ class Host:
         self.transport = transport
         self.retry = retry or RetrySettings(reply_timeout=reply_timeout)
         ids = sorted(ids)
-        hops = hop_graph_of(route_scenario) if route is not None and route_scenario and route.planner in ids else None
+        hops = (
+            hop_graph_of(route_scenario)
+            if route is not None and route_scenario and {route.planner, route.mover} & set(ids)
+            else None
+        )
         design = functools.partial(designed_graph, route_scenario) if route is not None and route_scenario else None
         self.catoms = [
             Catom(
