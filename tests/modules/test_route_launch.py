@@ -80,7 +80,9 @@ def test_with_a_fault_on_a_local_goal_the_firmware_makes_the_retries_of_the_eval
     )
     rng = np.random.default_rng(11)
     retries = []
-    for k in range(6):
+    for k in range(24):
+        if sum(r > 0 for r in retries) >= 2:
+            break
         goal = env.goals[int(rng.integers(len(env.goals)))]
         options = episode_options(env, goal, rng)
         plan = plan_route(router, options["start"], goal)
@@ -108,9 +110,9 @@ def test_a_closed_hop_is_retried_through_other_cells_then_repaired_by_the_route_
     one other cell are tried, the hop is reported closed, and the planner's new route avoids it; the same
     counts over Zenoh."""
     hops = hop_graph_of(SCAFFOLD)
-    start, goal = env.goals[0], env.goals[-1]
+    start, goal = env.goals[1], env.goals[-1]  # the first hop's box lies beside the structure
     plan = plan_route(hops, start, goal)
-    assert len(plan.hops) > 2
+    assert len(plan.hops) > 2 and plan.hops[0].mm not in hops.hops
     box = [c for c in hops.graph.nodes if hops.scaffold.mm_of_cell(c) == plan.hops[0].mm]
     episode = Episode(env.scenario, goal, tuple(FaultyCell(c) for c in box), (), start)
     settings = RouteSettings(RetryConfig(budget_factor=1.0, budget_extra=0, alternatives=1), repairs=2)
