@@ -36,13 +36,14 @@ from ...messaging import (
     MotionReport,
     NeighbourChanged,
     Positions,
+    PositionsWanted,
     RunCommand,
     RunControl,
     Transport,
 )
 from ...planner.placement_search import PlanCache
-from ...sim.lattice import N_DIRECTIONS, Cell, neighbour, world_position
-from ...sim.local_view import LocalView
+from ...sim.lattice import N_DIRECTIONS, Cell, neighbour, neighbours, world_position
+from ...sim.local_view import LocalView, NeighbourReport, mask_of
 from ...sim.motion_rules import motion_rules
 from ...sim.scaffold import MMCoord
 from ..firmware import REPLY_TIMEOUT_S, Catom, Clock
@@ -51,6 +52,7 @@ from .keeper import LightKeeper
 from .knowledge import Knowledge, Position
 from .leader import Action, ClosedLink, Order, UnitLeader
 from .leg import Leg, LegWalker
+from .news import News
 from .plan_setup import ReconfigurationSetup
 from .relay import PositionRelay
 from .step import Step
@@ -90,7 +92,7 @@ class ReconfigurationCatom(Catom):
         self.walker = LegWalker(setup, node_id, self.unit, knows, self.rules, cache.memo) if walks else None  # type: ignore[arg-type]
         leads = self.unit is not None and setup.units[self.unit].leader == node_id
         self.leader = UnitLeader(setup, self.unit, knows, cache) if leads and self.unit is not None and knows else None
-        self._told: dict[int, int] = {}  # receiver -> how much of its knowledge this Catom has passed on to it
+        self.news = News(setup, knows) if self.leader is not None and knows is not None else None
         self._on_legs: set[int] = set()  # a leader's Catoms sent somewhere that have not got there yet
         self._sent_to: dict[int, Cell] = {}  # ... and where to (the report of its arrival says it is there)
         self._acting = True  # False while it only hears what the last round's motions changed
@@ -115,6 +117,7 @@ class ReconfigurationCatom(Catom):
                 LinkClosed: self.on_link_closed,
                 MotionReport: self.on_motion_report,
                 Positions: self.on_positions,
+                PositionsWanted: self.on_positions_wanted,
             }
         )
 
@@ -191,24 +194,48 @@ class ReconfigurationCatom(Catom):
             return
         knows.learn((m, c) for m, c in msg.entries if m != self.node_id)
 
-    def _tell(self, receiver: int, about: list[int] | None = None) -> None:
-        """Send ``receiver`` the positions it has not heard from this Catom yet (of ``about``, if given)."""
-        knows = self.knowledge
-        assert knows is not None
-        entries: list[Position] = [(m, c) for m, c in knows.since(self._told.get(receiver, 0), about) if m != receiver]
-        self._told[receiver] = knows.heard
+    def on_positions_wanted(self, msg: PositionsWanted) -> None:
+        """A Catom of its unit found no way on what it knows: it hears all its leader has not told it."""
+        if self.leader is None or self.setup.unit_of.get(msg.sender) != self.unit or not self.setup.grid.contains(msg.cell):
+            self.drop(DropReason.CONTRADICTS)
+            return
+        assert self.knowledge is not None
+        self.knowledge.moved(msg.sender, msg.cell)
+        self._tell_mate(msg.sender, everything=True)
+
+    def _want_positions(self, leg: Leg) -> None:
+        """No way on what it knows: ask its leader for all it was not told (now, and again every ``yield_after`` looks)."""
+        assert self.unit is not None and self.cell is not None
+        leader = self.setup.units[self.unit].leader
+        if leader != self.node_id and (leg.stuck - 1) % self.setup.tuning.yield_after == 0:
+            self._send(PositionsWanted(self.cell, **self.endpoint.envelope(leader)))
+
+    def _tell_mate(self, catom: int, everything: bool = False) -> None:
+        """Send a Catom of its unit on its way what it has learnt near it (with ``everything``: all of it) (:mod:`.news`)."""
+        assert self.news is not None and self.knowledge is not None
+        here, near = self.knowledge.cell_of(catom), self.setup.tuning.news_near
+
+        def matters(cell: Cell) -> bool:
+            return here is None or math.dist(world_position(cell, 1.0), world_position(here, 1.0)) <= near
+
+        self._send_positions(catom, self.news.for_(catom, None if everything else matters))
+
+    def _tell_keeper(self) -> None:
+        """Send the light keeper where its unit's Catoms went since it last told it (what the keeper relays)."""
+        assert self.news is not None and self.unit is not None
+        self._send_positions(self.setup.keeper, self.news.for_(self.setup.keeper, about=self.setup.units[self.unit].members))
+
+    def _send_positions(self, receiver: int, entries: list[Position]) -> None:
         if entries:
             self._send(Positions(tuple(entries), **self.endpoint.envelope(receiver)))
 
     @property
     def _unpassed(self) -> bool:
-        """A leader has learnt something it has not passed on to one of its Catoms on the way."""
-        assert self.knowledge is not None
-        heard = self.knowledge.heard
-        return any(self._told.get(c, 0) < heard for c in self._on_legs)
+        """A leader has learnt something it has not looked through for one of its Catoms on the way."""
+        return self.news is not None and self.news.unread(self._on_legs)
 
     def _pass_on(self) -> None:
-        """A leader tells each of its Catoms on the way what it has learnt since it last told it.
+        """A leader tells each of its Catoms on the way what it has learnt near it since it last told it.
 
         It does so while the Catoms hear what the last round changed (before they act on it); what
         it learns while they act goes with the next round's news.
@@ -216,10 +243,9 @@ class ReconfigurationCatom(Catom):
         if self.leader is None:
             return
         for catom in sorted(self._on_legs):
-            self._tell(catom)
+            self._tell_mate(catom)
         if self.keeper is None:
-            assert self.unit is not None
-            self._tell(self.setup.keeper, about=list(self.setup.units[self.unit].members))
+            self._tell_keeper()
 
     # --- roles talking ---------------------------------------------------------------------
     def on_run_control(self, msg: RunControl) -> None:
@@ -236,7 +262,7 @@ class ReconfigurationCatom(Catom):
                 else:
                     self._on_legs.add(action.catom)
                     self._sent_to[action.catom] = action.cell
-                    self._tell(action.catom)
+                    self._tell_mate(action.catom, everything=True)
                     self._send(Coordinate(action.step, action.cell, **self.endpoint.envelope(action.catom)))
                 continue
             assert self.unit is not None
@@ -255,7 +281,7 @@ class ReconfigurationCatom(Catom):
                     self._send(closed)
                 continue
             if action.release and self.keeper is None:
-                self._tell(self.setup.keeper, about=list(self.setup.units[self.unit].members))
+                self._tell_keeper()
             kind = LightRelease if action.release else LightRequest
             msg = kind(Level.MM, self.unit, self.setup.tiling.seed(action.mm), **self.endpoint.envelope(self.setup.keeper))
             if self.keeper is not None:
@@ -438,17 +464,21 @@ class ReconfigurationCatom(Catom):
         found = walker.astar_step(leg, self.cell)
         if found is None:
             leg.stuck += 1
+            self._want_positions(leg)
             found = walker.give_way(leg, self.cell) if leg.stuck >= self.setup.tuning.yield_after else None
         if found is not None:
             self._request(found.target, found.pivot)
 
     def _query(self) -> None:
-        """Ask the neighbours for a view only when the policy has a choice to make.
+        """Give the policy a view only when it has a choice to make; ask the neighbours for it only after a denial.
 
-        The policy picks among the motions on a shortest way (``_decide``); where the sensed
+        The policy picks among the motions on a shortest way (``_decide``); where the known
         occupancy offers one such motion, its answer is known before it is asked, and where it
-        offers none the leg goes to A* whatever the view says. Asking then would only cost messages.
-        A motion the world refused from here is not offered again, so after a denial the Catom asks.
+        offers none the leg goes to A* whatever the view says. Where it offers several, the view
+        is built from what the Catom knows (:meth:`_known_view`): asking would cost two messages a
+        neighbour for what it was told already. A motion the world refused from here, or refused
+        for a fault on this leg, says that knowledge is wrong or short (neighbours' broken
+        connectors are not in it), so then the Catom asks.
         """
         leg, navigator = self.leg, self.navigator
         if leg is None or navigator is None or self.cell is None:
@@ -461,14 +491,26 @@ class ReconfigurationCatom(Catom):
             if m.target not in navigator.memory.denied and (self.cell, m.target) not in leg.blocked
         ]
         ways = walker.shortest_way(leg, self.cell, [m.target for m in sensed])
-        if len(ways) > 1 or navigator.memory.denied:
+        if navigator.memory.denied or leg.faulted:
             super()._query()
+        elif len(ways) > 1:
+            self._view = self._known_view()
+            self._decide(self._view)
         elif ways:
             self.forced += 1
             motion = next(m for m in sensed if m.target in ways)
             self._request(motion.target, motion.pivot)
         else:
             self._stop()
+
+    def _known_view(self) -> LocalView:
+        """The view its neighbours would report, read from what it knows (their connectors taken as whole)."""
+        assert self.cell is not None and self.grid is not None and self.knowledge is not None
+        knows, reports = self.knowledge, {}
+        for d in self.neighbours:
+            around = neighbours(neighbour(self.cell, d))
+            reports[d] = NeighbourReport(mask_of(k for k, c in enumerate(around) if knows.is_occupied(c)), 0)
+        return LocalView(self.cell, self.grid, self.contacts, reports)
 
     def _decide(self, view: LocalView) -> None:
         """The policy picks among the motions its view offers, masked to those on a shortest way to the goal."""

@@ -62,6 +62,7 @@ EXPECTED_KINDS = {
     "LinkClosed",
     "MotionReport",
     "Positions",
+    "PositionsWanted",
 }
 
 

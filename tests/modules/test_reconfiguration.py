@@ -359,7 +359,7 @@ def test_the_learned_policy_drives_legs_and_a_star_finishes_those_it_fails():
     result = run_reconfiguration(ReconfigureConfig(scenario="move-one-step", method="rl"))
     assert result.success and result.policy_legs > 0
     assert 0 <= result.fallbacks <= result.policy_legs
-    assert result.messages["by_kind"].get("NeighbourQuery", 0) > 0  # the policy sees only its own local view
+    assert result.decisions > 0  # the policy chose, on the local view its Catom knows
 
 
 def test_a_policy_decision_sends_one_motion_request():
@@ -383,9 +383,11 @@ def test_policy_legs_keep_to_shortest_ways_so_they_make_about_as_many_motions_as
     assert abs(rl.motions - astar.motions) <= 0.05 * astar.motions
 
 
-def test_a_policy_catom_hears_its_neighbours_within_the_round_so_it_moves_every_round(tower_to_row_by_method):
+def test_a_policy_catom_decides_on_what_it_knows_within_the_round_so_it_moves_every_round(tower_to_row_by_method):
     astar, rl = tower_to_row_by_method["astar"], tower_to_row_by_method["rl"]
-    assert rl.decisions > 0 and rl.messages["by_kind"]["NeighbourQuery"] >= rl.decisions  # it asks before it decides
+    kinds = rl.messages["by_kind"]
+    # its view is built from what it was told: it asks its neighbours only after a denial (each asks up to 12)
+    assert rl.decisions > 0 and kinds.get("NeighbourQuery", 0) <= 12 * kinds.get("MotionDeny", 0) < rl.decisions
     # a round lost to each decision would add as many rounds as decisions; followers' timing differs a little by method
     assert rl.time_steps < astar.time_steps + rl.decisions // 4
 
@@ -393,7 +395,7 @@ def test_a_policy_catom_hears_its_neighbours_within_the_round_so_it_moves_every_
 def test_a_policy_catom_asks_its_neighbours_only_where_it_has_a_choice(tower_to_row_by_method):
     rl = tower_to_row_by_method["rl"]
     assert rl.forced > 0  # motions with a single way on, made without a view
-    assert rl.messages["by_kind"]["NeighbourQuery"] <= 12 * rl.decisions  # every query was for a decision
+    assert rl.messages["by_kind"].get("NeighbourQuery", 0) <= 12 * rl.decisions  # every query was for a decision
     assert rl.decisions + rl.forced <= rl.motions + rl.messages["by_kind"].get("MotionDeny", 0)
 
 

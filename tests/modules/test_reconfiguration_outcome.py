@@ -13,12 +13,12 @@ from catomnav.runners.reconfiguration import ReconfigureConfig, run_reconfigurat
 
 # (scenario, method): (rounds, motions, messages, module_to_module, bytes, units_moved)
 OUTCOMES = {
-    ("move-one-step", "astar"): (87, 171, 1768, 568, 49949, 1),
-    ("move-one-step", "rl"): (85, 175, 2015, 790, 55927, 1),
-    ("tower-to-row", "astar"): (140, 292, 2875, 913, 82517, 2),
-    ("tower-to-row", "rl"): (149, 304, 3378, 1326, 95100, 2),
-    ("ltoc1", "astar"): (418, 1854, 20489, 7281, 726748, 6),
-    ("ltoc1", "rl"): (432, 1880, 23449, 9931, 809472, 6),
+    ("move-one-step", "astar"): (88, 173, 1711, 512, 48033, 1),
+    ("move-one-step", "rl"): (85, 175, 1736, 511, 48664, 1),
+    ("tower-to-row", "astar"): (140, 292, 2754, 792, 78103, 2),
+    ("tower-to-row", "rl"): (149, 304, 2886, 834, 81795, 2),
+    ("ltoc1", "astar"): (420, 1851, 18327, 5138, 572556, 6),
+    ("ltoc1", "rl"): (434, 1883, 18940, 5399, 591743, 6),
 }
 
 
