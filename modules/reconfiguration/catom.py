@@ -6,9 +6,10 @@ legs it is told (:mod:`.leg`). The handlers here only pass messages between the 
 a Catom and the world: what each role does is in its own file. What a Catom knows of where the
 others are it learns from its body and from counted messages (:mod:`.knowledge`); the handlers
 here keep that knowledge and pass it on: a unit Catom reports each of its motions to its leader
-(``MotionReport``), a leader tells its Catoms on their way what they have not heard yet and the
-light keeper where its Catoms went, and the keeper tells each unit's leader where other units'
-Catoms went in and next to the MMs it holds (``Positions``, :mod:`.relay`).
+(``MotionReport``), a leader tells its Catoms on their way what they have not heard yet near
+them (all of it with an order, or when a Catom with no way asks: ``PositionsWanted``;
+:mod:`.news`) and the light keeper where its Catoms went, and the keeper tells each unit's
+leader where other units' Catoms went in and next to the MMs it holds (``Positions``, :mod:`.relay`).
 """
 
 from __future__ import annotations
