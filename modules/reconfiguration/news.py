@@ -13,13 +13,18 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
-from ...sim.lattice import Cell
+from ...sim.lattice import Cell, neighbours
 from .knowledge import Knowledge, Position
 from .plan_setup import ReconfigurationSetup
 
 
 class News:
-    """A leader's account, per receiver, of what it has heard and not yet told it."""
+    """A leader's account, per receiver, of what it has heard and not yet told it.
+
+    What a receiver believes of a Catom is what it was told or, if later, what its body felt: a
+    Catom seen touching it stays where it was felt until the receiver is told it left. So a motion
+    from that cell matters to it once it comes near it, however far the Catom has gone since.
+    """
 
     def __init__(self, setup: ReconfigurationSetup, knowledge: Knowledge) -> None:
         self.knowledge = knowledge
@@ -43,6 +48,11 @@ class News:
         kept.update(m for m, _ in knows.since(self._read.get(receiver, 0), about) if m != receiver)
         self._read[receiver] = knows.heard
         said = self._said.setdefault(receiver, {})
+        here = knows.cell_of(receiver)
+        for cell in () if here is None else neighbours(here):
+            felt = knows.module_at(cell)
+            if felt is not None and felt in self._start and felt != receiver:
+                said[felt] = cell  # its body tells it who touches it: what it believes until told otherwise
         out = []
         for catom in sorted(kept):
             cell = knows.cell_of(catom)
