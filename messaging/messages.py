@@ -472,14 +472,3 @@ class Positions(Message):
     KIND = 31
     TRAFFIC = Traffic.MODULE
     entries: PositionsField
-
-
-@register
-@dataclass(frozen=True, slots=True)
-class PositionsWanted(Message):
-    """Reconfiguration: a unit Catom in ``cell`` found no way on what it knows and asks its leader for every
-    position it has not been told (the leader answers with ``Positions``, or not at all if there is none)."""
-
-    KIND = 42
-    TRAFFIC = Traffic.MODULE
-    cell: CellField

@@ -6,10 +6,9 @@ legs it is told (:mod:`.leg`). The handlers here only pass messages between the 
 a Catom and the world: what each role does is in its own file. What a Catom knows of where the
 others are it learns from its body and from counted messages (:mod:`.knowledge`); the handlers
 here keep that knowledge and pass it on: a unit Catom reports each of its motions to its leader
-(``MotionReport``), a leader tells its Catoms on their way what they have not heard yet near
-them (all of it with an order, or when a Catom with no way asks: ``PositionsWanted``;
-:mod:`.news`) and the light keeper where its Catoms went, and the keeper tells each unit's
-leader where other units' Catoms went in and next to the MMs it holds (``Positions``, :mod:`.relay`).
+(``MotionReport``), a leader tells its Catoms on their way what they have not heard yet and the
+light keeper where its Catoms went, and the keeper tells each unit's leader where other units'
+Catoms went in and next to the MMs it holds (``Positions``, :mod:`.relay`).
 """
 
 from __future__ import annotations
@@ -37,7 +36,6 @@ from ...messaging import (
     MotionReport,
     NeighbourChanged,
     Positions,
-    PositionsWanted,
     RunCommand,
     RunControl,
     Transport,
@@ -53,7 +51,6 @@ from .keeper import LightKeeper
 from .knowledge import Knowledge, Position
 from .leader import Action, ClosedLink, Order, UnitLeader
 from .leg import Leg, LegWalker
-from .news import News
 from .plan_setup import ReconfigurationSetup
 from .relay import PositionRelay
 from .step import Step
@@ -93,7 +90,7 @@ class ReconfigurationCatom(Catom):
         self.walker = LegWalker(setup, node_id, self.unit, knows, self.rules, cache.memo) if walks else None  # type: ignore[arg-type]
         leads = self.unit is not None and setup.units[self.unit].leader == node_id
         self.leader = UnitLeader(setup, self.unit, knows, cache) if leads and self.unit is not None and knows else None
-        self.news = News(setup, knows) if self.leader is not None and knows is not None else None
+        self._told: dict[int, int] = {}  # receiver -> how much of its knowledge this Catom has passed on to it
         self._on_legs: set[int] = set()  # a leader's Catoms sent somewhere that have not got there yet
         self._sent_to: dict[int, Cell] = {}  # ... and where to (the report of its arrival says it is there)
         self._acting = True  # False while it only hears what the last round's motions changed
@@ -118,7 +115,6 @@ class ReconfigurationCatom(Catom):
                 LinkClosed: self.on_link_closed,
                 MotionReport: self.on_motion_report,
                 Positions: self.on_positions,
-                PositionsWanted: self.on_positions_wanted,
             }
         )
 
@@ -195,48 +191,24 @@ class ReconfigurationCatom(Catom):
             return
         knows.learn((m, c) for m, c in msg.entries if m != self.node_id)
 
-    def on_positions_wanted(self, msg: PositionsWanted) -> None:
-        """A Catom of its unit found no way on what it knows: it hears all its leader has not told it."""
-        if self.leader is None or self.setup.unit_of.get(msg.sender) != self.unit or not self.setup.grid.contains(msg.cell):
-            self.drop(DropReason.CONTRADICTS)
-            return
-        assert self.knowledge is not None
-        self.knowledge.moved(msg.sender, msg.cell)
-        self._tell_mate(msg.sender, everything=True)
-
-    def _want_positions(self, leg: Leg) -> None:
-        """No way on what it knows: ask its leader for all it was not told (now, and again every ``yield_after`` looks)."""
-        assert self.unit is not None and self.cell is not None
-        leader = self.setup.units[self.unit].leader
-        if leader != self.node_id and (leg.stuck - 1) % self.setup.tuning.yield_after == 0:
-            self._send(PositionsWanted(self.cell, **self.endpoint.envelope(leader)))
-
-    def _tell_mate(self, catom: int, everything: bool = False) -> None:
-        """Send a Catom of its unit on its way what it has learnt near it (with ``everything``: all of it) (:mod:`.news`)."""
-        assert self.news is not None and self.knowledge is not None
-        here, near = self.knowledge.cell_of(catom), self.setup.tuning.news_near
-
-        def matters(cell: Cell) -> bool:
-            return here is None or math.dist(world_position(cell, 1.0), world_position(here, 1.0)) <= near
-
-        self._send_positions(catom, self.news.for_(catom, None if everything else matters))
-
-    def _tell_keeper(self) -> None:
-        """Send the light keeper where its unit's Catoms went since it last told it (what the keeper relays)."""
-        assert self.news is not None and self.unit is not None
-        self._send_positions(self.setup.keeper, self.news.for_(self.setup.keeper, about=self.setup.units[self.unit].members))
-
-    def _send_positions(self, receiver: int, entries: list[Position]) -> None:
+    def _tell(self, receiver: int, about: list[int] | None = None) -> None:
+        """Send ``receiver`` the positions it has not heard from this Catom yet (of ``about``, if given)."""
+        knows = self.knowledge
+        assert knows is not None
+        entries: list[Position] = [(m, c) for m, c in knows.since(self._told.get(receiver, 0), about) if m != receiver]
+        self._told[receiver] = knows.heard
         if entries:
             self._send(Positions(tuple(entries), **self.endpoint.envelope(receiver)))
 
     @property
     def _unpassed(self) -> bool:
-        """A leader has learnt something it has not looked through for one of its Catoms on the way."""
-        return self.news is not None and self.news.unread(self._on_legs)
+        """A leader has learnt something it has not passed on to one of its Catoms on the way."""
+        assert self.knowledge is not None
+        heard = self.knowledge.heard
+        return any(self._told.get(c, 0) < heard for c in self._on_legs)
 
     def _pass_on(self) -> None:
-        """A leader tells each of its Catoms on the way what it has learnt near it since it last told it.
+        """A leader tells each of its Catoms on the way what it has learnt since it last told it.
 
         It does so while the Catoms hear what the last round changed (before they act on it); what
         it learns while they act goes with the next round's news.
@@ -244,9 +216,10 @@ class ReconfigurationCatom(Catom):
         if self.leader is None:
             return
         for catom in sorted(self._on_legs):
-            self._tell_mate(catom)
+            self._tell(catom)
         if self.keeper is None:
-            self._tell_keeper()
+            assert self.unit is not None
+            self._tell(self.setup.keeper, about=list(self.setup.units[self.unit].members))
 
     # --- roles talking ---------------------------------------------------------------------
     def on_run_control(self, msg: RunControl) -> None:
@@ -263,7 +236,7 @@ class ReconfigurationCatom(Catom):
                 else:
                     self._on_legs.add(action.catom)
                     self._sent_to[action.catom] = action.cell
-                    self._tell_mate(action.catom, everything=True)
+                    self._tell(action.catom)
                     self._send(Coordinate(action.step, action.cell, **self.endpoint.envelope(action.catom)))
                 continue
             assert self.unit is not None
@@ -282,7 +255,7 @@ class ReconfigurationCatom(Catom):
                     self._send(closed)
                 continue
             if action.release and self.keeper is None:
-                self._tell_keeper()
+                self._tell(self.setup.keeper, about=list(self.setup.units[self.unit].members))
             kind = LightRelease if action.release else LightRequest
             msg = kind(Level.MM, self.unit, self.setup.tiling.seed(action.mm), **self.endpoint.envelope(self.setup.keeper))
             if self.keeper is not None:
@@ -465,7 +438,6 @@ class ReconfigurationCatom(Catom):
         found = walker.astar_step(leg, self.cell)
         if found is None:
             leg.stuck += 1
-            self._want_positions(leg)
             found = walker.give_way(leg, self.cell) if leg.stuck >= self.setup.tuning.yield_after else None
         if found is not None:
             self._request(found.target, found.pivot)

@@ -6,9 +6,8 @@ Catoms start; the Catoms no unit carries never move. From then on it learns only
 * from its body: its own motions (``MotionDone``) and which module touches each of its connectors
   (``NeighbourChanged``), exact for the twelve cells around it;
 * from messages, each one counted: a unit Catom reports every motion to its leader
-  (``MotionReport``); a leader tells the Catoms of its unit on their way what changed near them
-  since it last told them, and the rest with their next order or when they ask for it
-  (``Positions``, :mod:`.news`), and the light keeper where its Catoms went; the keeper tells each unit
+  (``MotionReport``); a leader tells the Catoms of its unit on their way what changed since it last
+  told them (``Positions``), and the light keeper where its Catoms went; the keeper tells each unit
   where other units' Catoms went in and next to the MMs it holds (:mod:`.relay`).
 
 So a leader knows its own unit exactly and the others near it a round late at most (units move

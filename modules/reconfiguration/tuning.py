@@ -48,9 +48,6 @@ class ReconfigurationTuning:
     (rounded up), plus ``rl_extra``, before A* takes over."""
     rl_extra: int = 4
     """Motions (>= 0): see ``rl_slack``."""
-    news_near: float = 3.0
-    """Block sizes (> 0): a leader tells a Catom on its way at once of a unit-mate's motion from or to a cell this
-    near it; of the others once they come this near, or with its next order."""
     max_backoff: int = 32
     """Rounds with motions (>= 1): the longest wait before a failed placement search is tried again (the wait
     doubles from 1); once reached on the last placement, the hop starts over from the first."""
@@ -61,7 +58,7 @@ class ReconfigurationTuning:
     """How far a placement search may go (its budget, ``long_way``, bridges, branching, the look-ahead)."""
 
     def __post_init__(self) -> None:
-        for name in ("clear_distance", "hold_from_exit", "hold_from_mates", "news_near"):
+        for name in ("clear_distance", "hold_from_exit", "hold_from_mates"):
             value = getattr(self, name)
             if not value > 0:
                 raise ValueError(f"{name} must be a positive distance in block sizes, got {value}")

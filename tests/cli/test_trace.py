@@ -32,7 +32,7 @@ def test_reconfigure_trace_has_a_header_a_step_per_round_and_adds_up_to_the_resu
     assert [s["t"] for s in episode.steps] == list(range(1, 141))
     assert sum(len(s["motions"]) for s in episode.steps) == 292
     assert sum(sum(s["messages"].values()) for s in episode.steps) == result["messages"]["total"]
-    assert episode.steps[-1]["counters"] == {"motions": 292, "messages": 2754, "module_to_module": 792, "units_moved": 2}
+    assert episode.steps[-1]["counters"] == {"motions": 292, "messages": 2875, "module_to_module": 913, "units_moved": 2}
     assert episode.result == {k: v for k, v in result.items() if k != "schema"}  # the trace header names its own format
     first = episode.steps[0]["motions"][0]
     assert set(first) == {"module", "from", "to", "pivot"}

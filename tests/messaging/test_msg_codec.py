@@ -62,7 +62,6 @@ EXPECTED_KINDS = {
     "LinkClosed",
     "MotionReport",
     "Positions",
-    "PositionsWanted",
 }
 
 

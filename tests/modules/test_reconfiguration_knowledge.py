@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import sys
 
 import pytest
@@ -126,51 +125,3 @@ def test_a_leader_learns_its_unit_mates_motions_and_drops_reports_it_cannot_trus
     leader.on_round(act=False)
     assert leader.knowledge.cell_of(mate) == free and leader.knowledge.cell_of(outsider) == setup.units[1].cells[1]
     assert delivery.snapshot()["dropped"] == {"contradicts": 3}
-
-
-def test_a_leader_tells_a_catom_on_its_way_of_motions_near_it_at_once_and_of_far_ones_with_its_next_order():
-    from catomnav.modules.reconfiguration.news import News
-    from catomnav.sim.lattice import neighbours, world_position
-
-    setup, knows = _knowledge("ltoc1")
-    news = News(setup, knows)
-    receiver, here = setup.units[0].members[1], setup.units[0].cells[1]
-
-    def distance(cell):  # block sizes from the receiver
-        return math.dist(world_position(cell, 1.0), world_position(here, 1.0))
-
-    starts = [(m, c) for unit in setup.units for m, c in zip(unit.members, unit.cells, strict=True) if m != receiver]
-    far, far_start = max(starts, key=lambda mc: distance(mc[1]))
-    near, near_start = min(starts, key=lambda mc: distance(mc[1]))
-    near_to = next(c for c in neighbours(near_start) if not knows.is_occupied(c) and distance(c) <= 3.0)
-    far_to = max((c for c in neighbours(far_start) if not knows.is_occupied(c)), key=distance)
-    assert distance(far_start) > 3.0 and distance(far_to) > 3.0
-    knows.moved(near, near_to)
-    knows.moved(far, far_to)
-
-    def matters(cell):
-        return distance(cell) <= 3.0
-
-    assert news.for_(receiver, matters) == [(near, near_to)]  # the far motion is kept
-    assert news.for_(receiver, matters) == []  # nothing new near it
-    assert news.for_(receiver) == [(far, far_to)]  # its next order: all it was not told
-    assert news.for_(receiver) == [] and not news.unread([receiver])
-
-
-def test_a_catom_with_no_way_asks_its_leader_and_hears_all_it_was_not_told():
-    from catomnav.messaging import PositionsWanted
-
-    setup, _ = _knowledge("tower-to-row")
-    delivery = MemoryRounds("r")
-    leader_id = setup.units[0].leader
-    leader = ReconfigurationCatom(delivery.transport_for(leader_id), leader_id, None, VirtualClock(), setup, PlanCache())
-    mate, outsider = setup.units[0].members[1], setup.units[1].members[1]
-    start = setup.units[1].cells[1]
-    free = next(c for c in ((start[0], start[1], start[2] + k) for k in range(1, 9)) if not leader.knowledge.is_occupied(c))
-    leader.knowledge.moved(outsider, free)  # heard from the keeper, say; not yet told to its Catoms
-    envelope = {"run": "r", "receiver": leader_id}
-    leader.on_message(PositionsWanted(setup.units[0].cells[1], sender=mate, **envelope))
-    leader.on_message(PositionsWanted(start, sender=outsider, **envelope))  # not of its unit
-    leader.on_round(act=False)
-    counts = delivery.snapshot()
-    assert counts["by_kind"] == {"Positions": 1} and counts["dropped"] == {"contradicts": 1}

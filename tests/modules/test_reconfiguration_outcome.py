@@ -13,12 +13,12 @@ from catomnav.runners.reconfiguration import ReconfigureConfig, run_reconfigurat
 
 # (scenario, method): (rounds, motions, messages, module_to_module, bytes, units_moved)
 OUTCOMES = {
-    ("move-one-step", "astar"): (88, 173, 1708, 509, 47931, 1),
-    ("move-one-step", "rl"): (85, 175, 1732, 507, 48554, 1),
-    ("tower-to-row", "astar"): (140, 292, 2754, 792, 78103, 2),
-    ("tower-to-row", "rl"): (149, 304, 2885, 833, 81769, 2),
-    ("ltoc1", "astar"): (420, 1851, 18327, 5138, 572479, 6),
-    ("ltoc1", "rl"): (434, 1883, 18937, 5396, 591579, 6),
+    ("move-one-step", "astar"): (87, 171, 1768, 568, 49949, 1),
+    ("move-one-step", "rl"): (85, 175, 1811, 586, 51055, 1),
+    ("tower-to-row", "astar"): (140, 292, 2875, 913, 82517, 2),
+    ("tower-to-row", "rl"): (149, 304, 3022, 970, 86635, 2),
+    ("ltoc1", "astar"): (418, 1854, 20489, 7281, 726748, 6),
+    ("ltoc1", "rl"): (432, 1880, 21256, 7738, 753943, 6),
 }
 
 

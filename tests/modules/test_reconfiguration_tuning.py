@@ -13,7 +13,7 @@ def test_the_default_tuning_is_the_measured_one():
     tuning = ReconfigureConfig(scenario="move-one-step").tuning
     assert tuning == ReconfigurationTuning()
     assert (tuning.clear_distance, tuning.hold_from_exit, tuning.hold_from_mates) == (1.7, 2.5, 2.7)
-    assert (tuning.in_flight, tuning.mover_memory, tuning.make_room_after, tuning.news_near) == (2, 40, 12, 3.0)
+    assert (tuning.in_flight, tuning.mover_memory, tuning.make_room_after) == (2, 40, 12)
     assert (tuning.yield_after, tuning.yield_pause, tuning.rl_slack, tuning.rl_extra, tuning.max_backoff) == (4, 6, 2, 4, 32)
     limits = tuning.search
     assert (limits.budget, limits.long_way, limits.max_bridges, limits.branching) == (60_000, 6, 3, 30)
@@ -25,7 +25,6 @@ def test_the_default_tuning_is_the_measured_one():
     [
         ("clear_distance", 0.0),
         ("hold_from_mates", -1.0),
-        ("news_near", 0.0),
         ("in_flight", 0),
         ("yield_pause", -1),
         ("max_backoff", 0),
