@@ -41,8 +41,8 @@ from ...messaging import (
     Transport,
 )
 from ...planner.placement_search import PlanCache
-from ...sim.lattice import N_DIRECTIONS, Cell, neighbour, world_position
-from ...sim.local_view import LocalView
+from ...sim.lattice import N_DIRECTIONS, Cell, neighbour, neighbours, world_position
+from ...sim.local_view import LocalView, NeighbourReport, mask_of
 from ...sim.motion_rules import motion_rules
 from ...sim.scaffold import MMCoord
 from ..firmware import REPLY_TIMEOUT_S, Catom, Clock
@@ -443,12 +443,15 @@ class ReconfigurationCatom(Catom):
             self._request(found.target, found.pivot)
 
     def _query(self) -> None:
-        """Ask the neighbours for a view only when the policy has a choice to make.
+        """Give the policy a view only when it has a choice to make; ask the neighbours for it only after a denial.
 
-        The policy picks among the motions on a shortest way (``_decide``); where the sensed
+        The policy picks among the motions on a shortest way (``_decide``); where the known
         occupancy offers one such motion, its answer is known before it is asked, and where it
-        offers none the leg goes to A* whatever the view says. Asking then would only cost messages.
-        A motion the world refused from here is not offered again, so after a denial the Catom asks.
+        offers none the leg goes to A* whatever the view says. Where it offers several, the view
+        is built from what the Catom knows (:meth:`_known_view`): asking would cost two messages a
+        neighbour for what it was told already. A motion the world refused from here, or refused
+        for a fault on this leg, says that knowledge is wrong or short (neighbours' broken
+        connectors are not in it), so then the Catom asks.
         """
         leg, navigator = self.leg, self.navigator
         if leg is None or navigator is None or self.cell is None:
@@ -461,14 +464,26 @@ class ReconfigurationCatom(Catom):
             if m.target not in navigator.memory.denied and (self.cell, m.target) not in leg.blocked
         ]
         ways = walker.shortest_way(leg, self.cell, [m.target for m in sensed])
-        if len(ways) > 1 or navigator.memory.denied:
+        if navigator.memory.denied or leg.faulted:
             super()._query()
+        elif len(ways) > 1:
+            self._view = self._known_view()
+            self._decide(self._view)
         elif ways:
             self.forced += 1
             motion = next(m for m in sensed if m.target in ways)
             self._request(motion.target, motion.pivot)
         else:
             self._stop()
+
+    def _known_view(self) -> LocalView:
+        """The view its neighbours would report, read from what it knows (their connectors taken as whole)."""
+        assert self.cell is not None and self.grid is not None and self.knowledge is not None
+        knows, reports = self.knowledge, {}
+        for d in self.neighbours:
+            around = neighbours(neighbour(self.cell, d))
+            reports[d] = NeighbourReport(mask_of(k for k, c in enumerate(around) if knows.is_occupied(c)), 0)
+        return LocalView(self.cell, self.grid, self.contacts, reports)
 
     def _decide(self, view: LocalView) -> None:
         """The policy picks among the motions its view offers, masked to those on a shortest way to the goal."""
