@@ -28,7 +28,7 @@ import numpy as np
 
 from ..sim.lattice import Cell, connected_without, neighbours, world_position
 from ..sim.motion_rules import DEFAULT_RULE, EMPTY, OCCUPIED, MotionRules, motion_rules
-from ..sim.world import PAD, StateArray
+from ..sim.world import StateArray
 from .reachability import Reach, ReachMemo, rule_window
 from .stream_checks import Budget, Check, GiveUp, Phase, Upstream, relative
 from .stream_task import StreamPlan, StreamTask
@@ -88,11 +88,14 @@ class _Window:
 
 
 @cache
-def _leaving_window(region: frozenset[Cell], rules: MotionRules, shape: tuple[int, int, int]) -> _Window:
+def _leaving_window(region: frozenset[Cell], rules: MotionRules, layout: tuple[tuple[int, ...], Cell]) -> _Window:
     window = sorted(rule_window(region, rules))
     inside = set(window)
-    a, b = shape[1] * shape[2], shape[2]
-    index = np.array([(x + PAD) * a + (y + PAD) * b + z + PAD for x, y, z in window], dtype=np.intp)  # StateArray.index
+    shape, origin = layout
+    local = np.array(window, dtype=np.intp).reshape(-1, 3) - np.array(origin, dtype=np.intp)
+    if ((local < 0) | (local >= np.array(shape))).any():
+        raise IndexError(f"the rules read cells outside the state array's box (origin {origin}, shape {shape})")
+    index = local @ np.array([shape[1] * shape[2], shape[2], 1], dtype=np.intp)  # StateArray.index
     border = frozenset(c for c in window if any(n not in inside for n in neighbours(c)))
     return _Window({c: k for k, c in enumerate(window)}, index, border)
 
@@ -210,7 +213,7 @@ class _Search:
         taken as connected: the answer then depends on nothing outside that window, which is what
         a cached plan is keyed on.
         """
-        window = _leaving_window(self.task.region, self.rules, self.states.shape)
+        window = _leaving_window(self.task.region, self.rules, self.states.layout)
         occupancy = self.states.flat[window.index].tobytes()
         position = window.position
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..sim.lattice import Cell
 from ..sim.motion_rules import MotionRules
-from ..sim.world import PAD, StateArray
+from ..sim.world import StateArray
 
 Move = tuple[int, int]  # (flat delta to the target, flat delta to the pivot)
 
@@ -45,8 +45,9 @@ class FlatRules:
 
     def __init__(self, states: StateArray, rules: MotionRules) -> None:
         self.rules = rules
-        self.shape = states.shape
+        self.layout = states.layout
         self.z_stride = states.shape[2]
+        self._z_origin = states.origin[2]
         a, b = states.shape[1] * states.shape[2], states.shape[2]
         self.width = len(rules.offsets(0))
         if len(rules.offsets(1)) != self.width:
@@ -63,7 +64,7 @@ class FlatRules:
         self._indices: dict[frozenset[Cell], frozenset[int]] = {}
 
     def parity(self, index: int) -> int:
-        return ((index % self.z_stride) - PAD) & 1
+        return ((index % self.z_stride) + self._z_origin) & 1
 
     def moves(self, parity: int, neighbourhood: bytes) -> tuple[Move, ...]:
         """The motions ``neighbourhood`` allows a Catom of that parity, as flat deltas, in link order."""
@@ -114,7 +115,7 @@ class FlatRules:
         """The table of ``region`` (its cells outside the grid left out: no Catom ever moves there)."""
         found = self._regions.get(region)
         if found is None:
-            cells = tuple(sorted(c for c in region if states.grid.contains(c)))
+            cells = tuple(sorted(states.in_grid(region)))
             index = [states.index(c) for c in cells]
             parity = tuple(c[2] & 1 for c in cells)
             gather = np.empty((len(cells), self.width), dtype=np.intp)
@@ -127,12 +128,12 @@ class FlatRules:
         return found
 
 
-_layouts: dict[tuple[tuple[int, int, int], str], FlatRules] = {}
+_layouts: dict[tuple[tuple[tuple[int, ...], Cell], str], FlatRules] = {}
 
 
 def flat_rules(states: StateArray, rules: MotionRules) -> FlatRules:
-    """The shared tables for arrays of ``states``' shape under ``rules``."""
-    key = (states.shape, rules.variant.name)
+    """The shared tables for arrays of ``states``' layout under ``rules``."""
+    key = (states.layout, rules.variant.name)
     found = _layouts.get(key)
     if found is None:
         found = _layouts[key] = FlatRules(states, rules)

@@ -151,16 +151,16 @@ class ReachMemo:
 
     def __init__(self) -> None:
         self._answers: dict[tuple, Reach] = {}
-        self._windows: dict[tuple[int, int, str], np.ndarray] = {}
+        self._windows: dict[tuple, np.ndarray] = {}
         self._near: dict[tuple, int] = {}  # (key, goal) -> depth, of the searches that stopped at their goal
         self.hits = 0
 
     def _window(self, states: StateArray, rules: MotionRules, region: frozenset[Cell]) -> np.ndarray:
-        key = (hash(region), states.flat.size, rules.variant.name)
+        key = (hash(region), states.layout, rules.variant.name)
         found = self._windows.get(key)
         if found is None:
             cells = rule_window(region, rules)
-            found = np.array(sorted(states.index(c) for c in cells if states.grid.contains(c)), dtype=np.intp)
+            found = np.array(sorted(map(states.index, states.in_grid(cells, movers=False))), dtype=np.intp)
             if len(self._windows) > 4096:
                 self._windows.clear()
             self._windows[key] = found

@@ -57,26 +57,67 @@ class Motion:
 
 
 class StateArray:
-    """Padded dense cell states of a grid, addressed by flat index (what the rules read)."""
+    """Padded dense cell states of a grid, or of a box of it, addressed by flat index (what the rules read).
 
-    def __init__(self, grid: Grid) -> None:
-        sx, sy, sz = grid.size
+    Without ``box`` the array covers the whole grid; with ``box`` (its lowest and highest cells,
+    inclusive) only that box, both padded by ``PAD`` cells on every side. Every reader indexes
+    through :meth:`index`, so a box only moves the origin. A cell of the grid beyond the array
+    reads as ``EMPTY`` (:meth:`get`), as nothing can have been written there.
+    """
+
+    def __init__(self, grid: Grid, box: tuple[Cell, Cell] | None = None) -> None:
+        lo, hi = ((0, 0, 0), tuple(s - 1 for s in grid.size)) if box is None else box
         self.grid = grid
-        self.shape = (sx + 2 * PAD, sy + 2 * PAD, sz + 2 * PAD)
+        self.origin: Cell = (lo[0] - PAD, lo[1] - PAD, lo[2] - PAD)
+        self.shape = tuple(h - o + 1 + PAD for h, o in zip(hi, self.origin, strict=True))
         states = np.full(self.shape, OUTSIDE, dtype=np.uint8)
-        states[PAD:-PAD, PAD:-PAD, PAD:-PAD] = EMPTY
+        inner = tuple(slice(max(0, -o), min(s, g - o)) for o, s, g in zip(self.origin, self.shape, grid.size, strict=True))
+        states[inner] = EMPTY
         self.flat = states.reshape(-1)
         self._strides = (self.shape[1] * self.shape[2], self.shape[2], 1)
+        self._base = -(self.origin[0] * self._strides[0] + self.origin[1] * self._strides[1] + self.origin[2])
         self._offsets: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
+    @property
+    def layout(self) -> tuple[tuple[int, ...], Cell]:
+        """Shape and origin: arrays of one layout give every cell the same flat index (what index caches key on)."""
+        return self.shape, self.origin
+
     def index(self, cell: Cell) -> int:
-        a, b, c = self._strides
-        return (cell[0] + PAD) * a + (cell[1] + PAD) * b + (cell[2] + PAD)
+        a, b, _ = self._strides
+        return cell[0] * a + cell[1] * b + cell[2] + self._base
+
+    def holds(self, cell: Cell) -> bool:
+        """Whether ``cell`` has an entry (inside the box or its padding)."""
+        (x, y, z), (ox, oy, oz), (sx, sy, sz) = cell, self.origin, self.shape
+        return 0 <= x - ox < sx and 0 <= y - oy < sy and 0 <= z - oz < sz
+
+    def covers(self, cell: Cell) -> bool:
+        """Whether every cell the rules read from a mover in ``cell`` has an entry (``cell`` inside the box)."""
+        (x, y, z), (ox, oy, oz), (sx, sy, sz) = cell, self.origin, self.shape
+        return PAD <= x - ox < sx - PAD and PAD <= y - oy < sy - PAD and PAD <= z - oz < sz - PAD
+
+    def in_grid(self, cells: Iterable[Cell], movers: bool = True) -> list[Cell]:
+        """The cells of ``cells`` in the grid; each must be inside the box if a search may move a Catom
+        there (``movers``), else have an entry (a cell the rules read)."""
+        found = [c for c in cells if self.grid.contains(c)]
+        inside = self.covers if movers else self.holds
+        for c in found:
+            if not inside(c):
+                raise IndexError(f"cell {c} is outside the state array's box (origin {self.origin}, shape {self.shape})")
+        return found
+
+    def _checked(self, cell: Cell) -> int:
+        if not self.holds(cell):
+            raise IndexError(f"cell {cell} is outside the state array's box (origin {self.origin}, shape {self.shape})")
+        return self.index(cell)
 
     def set(self, cell: Cell, state: int) -> None:
-        self.flat[self.index(cell)] = state
+        self.flat[self._checked(cell)] = state
 
     def get(self, cell: Cell) -> int:
+        if not self.holds(cell):
+            return EMPTY if self.grid.contains(cell) else OUTSIDE
         return int(self.flat[self.index(cell)])
 
     @contextmanager
@@ -86,8 +127,8 @@ class StateArray:
         What a search asks "what if" on (a Catom gone from its cell, cells about to be filled); the
         states are as they were afterwards.
         """
-        filled = [i for i in map(self.index, occupied) if self.flat[i] == EMPTY]
-        cleared = [i for i in map(self.index, empty) if self.flat[i] == OCCUPIED]
+        filled = [i for i in map(self._checked, occupied) if self.flat[i] == EMPTY]
+        cleared = [i for i in map(self._checked, empty) if self.flat[i] == OCCUPIED]
         for i in filled:
             self.flat[i] = OCCUPIED
         for i in cleared:

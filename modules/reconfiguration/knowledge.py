@@ -34,11 +34,12 @@ class Knowledge:
 
     ``version`` changes whenever something changed since it was last read (what a search that
     failed waits for before it is tried again); ``states`` is what the motion rules and the
-    planners read. Nothing here is shared with another Catom.
+    planners read, over the plan's box only (:attr:`ReconfigurationSetup.box`): a Catom of a large
+    grid would otherwise hold the whole grid. Nothing here is shared with another Catom.
     """
 
     def __init__(self, setup: ReconfigurationSetup) -> None:
-        self.states = StateArray(setup.grid)
+        self.states = StateArray(setup.grid, setup.box)
         for cell in setup.initial_cells:
             self.states.set(cell, OCCUPIED)
         self._where: dict[int, Cell] = {m: c for unit in setup.units for m, c in zip(unit.members, unit.cells, strict=True)}

@@ -158,6 +158,17 @@ class ReconfigurationSetup:
         plan = self.plan
         return frozenset(plan.initial) | frozenset(plan.target) | {m for move in plan.moves for m in move.path}
 
+    @cached_property
+    def box(self) -> tuple[Cell, Cell]:
+        """The lowest and highest cells (inside the grid) of the boxes of every MM a unit may use: the shapes, the
+        paths and the rooms next to them. No Catom of the plan stands elsewhere, nor does a search move one there."""
+        mms = self._taken | {n for move in self.plan.moves for m in move.path for n in mm_neighbours(m)}
+        cells = [*self.initial_cells, *(c for mm in mms for c in box_cells(self.tiling, mm))]
+        top = tuple(s - 1 for s in self.grid.size)
+        lo = tuple(max(0, min(c[k] for c in cells)) for k in range(3))
+        hi = tuple(min(top[k], max(c[k] for c in cells)) for k in range(3))
+        return lo, hi  # type: ignore[return-value]
+
     def n_hops(self, index: int) -> int:
         return len(self.units[index].move.path) - 1
 

@@ -471,7 +471,9 @@ def test_a_hop_whose_placements_all_failed_starts_over_from_the_first_once_the_w
     assert hop.plan is None and hop.tried == len(hop.placements) - 1
     world.remove(10_000)
     _sync(knows, world)
-    far = next(c for c in world.grid.cells() if not world.is_occupied(c) and c not in hop.task.region)
+    # a cell the leader's knowledge holds (the plan's box), out of the hop's region
+    outside = (c for c in world.grid.cells() if c not in hop.task.region and knows.states.holds(c))
+    far = next(c for c in outside if not world.is_occupied(c))
     for _ in range(4 * TUNING.max_backoff):
         if hop.plan is not None:
             break

@@ -9,6 +9,7 @@ import pytest
 from catomnav.messaging import MotionReport, Positions
 from catomnav.messaging.rounds import MemoryRounds
 from catomnav.modules.reconfiguration import STAYING, Knowledge, ReconfigurationCatom, ReconfigurationSetup
+from catomnav.modules.reconfiguration.step import Segment
 from catomnav.modules.runtime import VirtualClock
 from catomnav.planner.maxflow import plan_two_stage
 from catomnav.planner.placement_search import PlanCache
@@ -95,6 +96,18 @@ def test_a_catom_starts_knowing_the_initial_shape_and_where_each_unit_catom_stan
     assert [knows.cell_of(m) for m in unit.members] == list(unit.cells)
     staying = next(c for c in setup.initial_cells if c not in {x for u in setup.units for x in u.cells})
     assert knows.module_at(staying) == STAYING and knows.module_at(unit.cells[0]) == unit.leader
+
+
+@pytest.mark.parametrize("name", ["ltoc1", "humanoid3d"])
+def test_a_catom_holds_the_occupancy_of_the_plans_box_only_and_every_region_it_searches_lies_inside(name):
+    setup, knows = _knowledge(name)
+    whole = StateArray(setup.grid)
+    assert knows.states.flat.nbytes < whole.flat.nbytes
+    for unit in setup.units:
+        for b in range(1, setup.n_hops(unit.move.index) + 1):
+            task = setup.task(unit.move.index, Segment(b - 1, b))
+            assert all(knows.states.covers(c) for c in task.region if setup.grid.contains(c))
+    assert all(knows.states.get(c) == whole.get(c) for c in setup.grid.cells() if c not in setup.initial_cells)
 
 
 def test_knowledge_follows_reported_motions_and_what_the_body_feels():
