@@ -3,7 +3,7 @@
 Occupancy is kept twice: a dict from cell to module id (for the API) and a padded dense array of
 cell states (for the motion rules, which read a fixed set of cells around a mover; see
 :mod:`catomnav.sim.motion_rules`). The padding is wide enough that every cell a rule reads from a
-mover inside the grid has an entry, marked ``OUTSIDE`` beyond the grid's border.
+mover inside the grid (or inside the array's box) has an entry, marked ``OUTSIDE`` beyond the grid's border.
 """
 
 from __future__ import annotations
