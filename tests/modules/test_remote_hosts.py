@@ -59,6 +59,24 @@ def counts(result: dict) -> tuple:
     return result["success"], result["path"], result["steps"], result["messages"], result["processes"]
 
 
+def run_split(proc: subprocess.Popen[str], join_file: Path, relay_port: int, check, timeout: float) -> tuple[dict, str]:
+    """Host B's part of a split run: wait for the launcher's join file, check its ticket (``check`` may hand
+    back another), join through a relay linked to host A's hub; the launcher's JSON and stderr once both ended well."""
+    try:
+        wait_for(join_file, proc)
+        ticket = check(read_ticket(join_file))
+        with open_relay(ticket, [f"tcp/127.0.0.1:{relay_port}"]):  # host B's router, linked to host A's
+            ended = join_run(ticket, f"tcp/127.0.0.1:{relay_port}")
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert [code for code, _ in ended] == [0, 0], ended
+    assert proc.returncode == 0, err
+    return json.loads(out), err
+
+
 @pytest.mark.parametrize("dials", ["relay-to-hub", "hub-to-relay"])
 def test_a_run_over_two_hosts_through_two_loopback_routers_counts_as_one_host(tmp_path, capsys, dials):
     assert main(["launch", *LAUNCH]) == 0
@@ -69,23 +87,15 @@ def test_a_run_over_two_hosts_through_two_loopback_routers_counts_as_one_host(tm
     proc = launch(
         "--listen", f"tcp/127.0.0.1:{hub_port}", "--remote", "2", "--join-file", str(join_file), "--join-timeout", "60", *extra
     )
-    try:
-        wait_for(join_file, proc)
+
+    def check(ticket: JoinTicket) -> JoinTicket:
         assert os.stat(join_file).st_mode & 0o777 == 0o600
-        ticket = read_ticket(join_file)
         assert ticket.hub == (f"tcp/127.0.0.1:{hub_port}",) and len(ticket.groups) == 2
         if dials == "hub-to-relay":  # host B cannot reach host A: only the hub's link to the relay carries the run
-            ticket = replace(ticket, hub=(f"tcp/127.0.0.1:{free_port()}",))
-        with open_relay(ticket, [f"tcp/127.0.0.1:{relay_port}"]):  # host B's router, linked to host A's
-            ended = join_run(ticket, f"tcp/127.0.0.1:{relay_port}")
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert [code for code, _ in ended] == [0, 0], ended
-    assert proc.returncode == 0, err
-    split = json.loads(out)
+            return replace(ticket, hub=(f"tcp/127.0.0.1:{free_port()}",))
+        return ticket
+
+    split, _ = run_split(proc, join_file, relay_port, check, timeout=120)
     assert len(split["pids"]) == 2 and split["processes"] == 4  # two processes here, two on "host B"
     assert counts(split) == counts(alone)
     assert split["messages"]["total"] == alone["messages"]["total"] > 0
@@ -174,20 +184,12 @@ def test_a_reconfiguration_over_two_hosts_through_two_loopback_routers_counts_as
     argv = [sys.executable, "-m", "catomnav", "reconfigure", *RECONFIGURE, "--listen", f"tcp/127.0.0.1:{hub_port}"]
     argv += ["--remote", "2", "--join-file", str(join_file), "--join-timeout", "60"]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        wait_for(join_file, proc)
-        ticket = read_ticket(join_file)
+
+    def check(ticket: JoinTicket) -> JoinTicket:
         assert ticket.module == RECONFIGURATION_HOST and len(ticket.groups) == 2
-        with open_relay(ticket, [f"tcp/127.0.0.1:{relay_port}"]):  # host B's router, linked to host A's
-            ended = join_run(ticket, f"tcp/127.0.0.1:{relay_port}")
-        out, err = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert [code for code, _ in ended] == [0, 0], ended
-    assert proc.returncode == 0, err
-    split = json.loads(out)
+        return ticket
+
+    split, err = run_split(proc, join_file, relay_port, check, timeout=300)
     assert reconfiguration_counts(split) == reconfiguration_counts(alone)
     assert alone["success"] and split["messages"]["total"] > 0
     assert "catomnav join" in err and not join_file.exists()
