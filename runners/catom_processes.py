@@ -90,6 +90,16 @@ def startup_budget(processes: int, catoms: int = 0) -> float:
     return 30.0 + 0.5 * processes + STARTUP_S_PER_CATOM_SQUARED * catoms * catoms / max(processes, 1)
 
 
+def exit_budget(processes: int, catoms: int = 0) -> float:
+    """Seconds allowed for ``processes`` Catom processes hosting ``catoms`` Catoms to end after SHUTDOWN.
+
+    ``EXIT_GRACE_S`` and a little per process, and, as at start-up, the Catoms' declarations: a process
+    ends by closing its session, which takes its Catoms' mailboxes and tokens down with it (a process
+    of 1,280 of scaffold-8x8x8's Catoms had not ended 5 s after SHUTDOWN).
+    """
+    return EXIT_GRACE_S + 0.02 * processes + STARTUP_S_PER_CATOM_SQUARED * catoms * catoms / max(processes, 1)
+
+
 def lease_ms(processes: int, catoms: int = 0) -> int:
     """Zenoh lease of the sessions: 2 s, longer when many processes share the CPU or a run has many Catoms.
 

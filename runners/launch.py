@@ -46,7 +46,7 @@ from ..planner.route_plan import plan_route
 from ..policies.numpy_policy import DEFAULT_POLICY, NumpyPolicy, load_policy
 from ..sim.faults import DeadModule
 from ..sim.world_authority import WorldAuthority
-from .catom_processes import EXIT_GRACE_S, STARTING_AT_ONCE, Child, lease_ms, reap, split, start_host, startup_budget
+from .catom_processes import STARTING_AT_ONCE, Child, exit_budget, lease_ms, reap, split, start_host, startup_budget
 from .episode import Episode, draw_episode
 from .launch_config import LaunchConfig
 from .launch_result import LaunchResult
@@ -386,7 +386,7 @@ class Launcher:
         ``shutdown_timeout``) and read their reports (none from killed ones); those of other hosts come
         over Zenoh (``incoming``)."""
         began = time.perf_counter()
-        deadline = began + EXIT_GRACE_S + 0.02 * len(self.children)
+        deadline = began + exit_budget(len(self.children), sum(len(c.ids) for c in self.children))
         again = began + self.config.retry.shutdown_timeout
         while any(c.proc.poll() is None for c in self.children) and time.perf_counter() < deadline:
             transport.dispatch(POLL_S)
