@@ -85,7 +85,6 @@ from ..messaging import (
 from ..planner.mm_route import HopGraph
 from ..sim.lattice import N_DIRECTIONS, Cell, Grid, direction_to, neighbour
 from ..sim.local_view import LocalView, NeighbourReport
-from ..sim.motion_graph import MotionGraph
 from ..sim.planned_distance import PlannedDistance
 from .gather_navigator import GatherRelay
 from .navigator import Navigator, Policy
@@ -128,8 +127,8 @@ class Catom:
     makes the strategy of this Catom if it is told to move; ``remember_reports``, see the module docstring;
     ``query_limits`` bound the queries it answers (see ``query_budget``); ``retry`` (default:
     ``RetrySettings(reply_timeout=reply_timeout)``): its timeouts and attempts. ``route``: the run's route
-    setup, if it has one (the mover follows its plan, with the structure as designed, ``route_design``, for a
-    policy that reads planned distances; the planner's Catom plays the route planner over ``route_hops``,
+    setup, if it has one (the mover follows its plan, reading planned distances on the graph of
+    ``route_hops`` for a policy of layout hop-v1; the planner's Catom plays the route planner over ``route_hops``,
     the hop graph of the structure as built, which the mover holds too as its plan's model).
     """
 
@@ -146,11 +145,9 @@ class Catom:
         retry: RetrySettings | None = None,
         route: RouteSetup | None = None,
         route_hops: HopGraph | None = None,
-        route_design: Callable[[], MotionGraph] | None = None,
     ) -> None:
         self.retry = retry or RetrySettings(reply_timeout=reply_timeout)
         self.route = route
-        self.route_design = route_design  # the designed structure of the mover's plan, built when it starts moving
         self.route_hops = route_hops  # the planner's model, held by the route planner and the mover
         self.policy = policy
         self.query_budget = QueryBudget(query_limits)
@@ -346,7 +343,7 @@ class Catom:
                     route.plan if route is not None and route.mover == self.node_id and route.plan.goal == msg.goal else None
                 )
                 settings = None if route is None else route.settings
-                designed = None if plan is None or self.route_design is None else PlannedDistance(self.route_design())
+                designed = None if plan is None or self.route_hops is None else PlannedDistance(self.route_hops.graph)
                 self.navigator = Navigator(
                     self.policy,
                     self.cell,

@@ -16,7 +16,6 @@ Two hosts share :class:`Host`:
 
 from __future__ import annotations
 
-import functools
 import os
 import resource
 import time
@@ -33,7 +32,6 @@ from .route_repair import RouteSetup, hop_graph_of
 
 if TYPE_CHECKING:
     from ..messaging.admission import Credentials
-    from ..sim.motion_graph import MotionGraph
 
 TICK_S = 0.2  # longest a process host waits for a message before it looks at the time (timeouts are seconds)
 
@@ -41,18 +39,12 @@ EXIT_OK = 0
 EXIT_RUNTIME = 3  # the run could not go on: start-up timed out, the world (or the launcher) went away
 
 
-@functools.cache
-def designed_graph(scenario: str) -> MotionGraph:
-    """The lone mover's motion graph of a built-in scenario as designed (no faults): the structure of a mover's plan."""
-    return hop_graph_of(scenario).graph  # the same graph the planner's hop graph is built on, built once a process
-
-
 class Host:
     """The Catoms ``ids`` of this process on ``transport``, all holding ``policy`` (and ``pilot``, see ``Catom``).
 
     ``retry`` (default: ``RetrySettings(reply_timeout=reply_timeout)``): the Catoms' timeouts and attempts.
     ``route``: the run's route setup (the route planner's Catom, if hosted here, builds the hop graph of
-    ``route_scenario`` as built; the mover gets its designed structure with its plan, built when it starts).
+    ``route_scenario``, and so does the mover's: its plan's model, whose graph is the structure as designed).
     """
 
     def __init__(
@@ -75,7 +67,6 @@ class Host:
             if route is not None and route_scenario and {route.planner, route.mover} & set(ids)
             else None
         )
-        design = functools.partial(designed_graph, route_scenario) if route is not None and route_scenario else None
         self.catoms = [
             Catom(
                 transport,
@@ -86,7 +77,6 @@ class Host:
                 retry=self.retry,
                 route=route,
                 route_hops=hops,
-                route_design=design,
             )
             for node in ids
         ]
