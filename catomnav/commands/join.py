@@ -8,8 +8,9 @@ from ..console import EXIT_OK, EXIT_RUNTIME, error_line, stdout
 from ..network_options import endpoint
 from ..runners.remote_hosts import join_run, read_ticket
 
-DESCRIPTION = """Start the Catom processes a launcher left to other hosts (`catomnav launch --remote N --join-file FILE`):
-each logs in to the run with its own password from FILE (which must be private: chmod 600), runs its Catoms' firmware
+DESCRIPTION = """Start the Catom processes a launcher left to other hosts (`catomnav launch --remote N --join-file FILE`,
+or `catomnav reconfigure --transport zenoh --processes P --remote N --join-file FILE`): each logs in to the run with
+its own password from FILE (which must be private: chmod 600), runs its Catoms' firmware
 until the run ends, and sends its report back to the launcher over Zenoh. They connect to the hub FILE names, or to
 --connect (a relay on this host: `catomnav relay FILE`)."""
 
